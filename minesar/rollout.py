@@ -1,0 +1,77 @@
+"""A trajectory segment: the unit of experience every path hands to the learner.
+
+The in-process driver and the Zenoh actors both build `Segment`s and the PPO-ICM
+update consumes them through one interface. `next_obs` is stored per step (not
+as obs shifted by one) because envs auto-reset: after a terminal step the next
+row of `obs` is a fresh episode, while ICM and value bootstrapping need the true
+successor. Observations are raw (un-normalised); the learner normalises.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from minesar.sim.spec import ACTION_SPECS, OBS_DIM
+
+
+@dataclass
+class EpisodeStat:
+    """A finished episode of one agent, reported alongside the segment that ended it."""
+
+    agent: str
+    ret: float          # undiscounted extrinsic return (unscaled, paper units)
+    length: int         # env steps
+    arrived: bool
+    collided: bool
+    timeout: bool
+    success: bool       # the task: UGV reached the victim (stage 2) / UAV arrived (stage 1)
+
+
+@dataclass
+class Segment:
+    agent: str
+    obs: np.ndarray          # [T, obs_dim] float32
+    actions: np.ndarray      # [T, act_dim] float32 (continuous) or [T] int64 (discrete)
+    logp: np.ndarray         # [T] float32, behaviour policy log-prob of the action
+    rewards: np.ndarray      # [T] float32, extrinsic reward (unscaled, paper units)
+    terminated: np.ndarray   # [T] bool, episode ended by arrival/collision (no bootstrap)
+    truncated: np.ndarray    # [T] bool, episode cut by the time limit (bootstrap from next_obs)
+    next_obs: np.ndarray     # [T, obs_dim] float32, the true successor of obs[t]
+    policy_version: int = 0
+    stage: int = 1
+    episodes: list[EpisodeStat] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first field that breaks the segment contract."""
+        if self.agent not in ACTION_SPECS:
+            raise ValueError(f"segment: unknown agent {self.agent!r}")
+        t = len(self)
+        d = OBS_DIM[self.agent]
+        spec = ACTION_SPECS[self.agent]
+        want = {
+            "obs": ((t, d), np.float32),
+            "next_obs": ((t, d), np.float32),
+            "logp": ((t,), np.float32),
+            "rewards": ((t,), np.float32),
+            "terminated": ((t,), np.bool_),
+            "truncated": ((t,), np.bool_),
+            "actions": (((t, spec.dim), np.float32) if spec.is_continuous else ((t,), np.int64)),
+        }
+        for name, (shape, dtype) in want.items():
+            arr = getattr(self, name)
+            if not isinstance(arr, np.ndarray):
+                raise ValueError(f"segment[{self.agent}].{name}: not an array")
+            if arr.shape != shape:
+                raise ValueError(f"segment[{self.agent}].{name}: shape {arr.shape}, want {shape}")
+            if arr.dtype != dtype:
+                raise ValueError(f"segment[{self.agent}].{name}: dtype {arr.dtype}, want {np.dtype(dtype)}")
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                raise ValueError(f"segment[{self.agent}].{name}: non-finite values")
+        if not spec.is_continuous and t and (self.actions.min() < 0 or self.actions.max() >= spec.dim):
+            raise ValueError(f"segment[{self.agent}].actions: outside 0..{spec.dim - 1}")
+        if t == 0:
+            raise ValueError(f"segment[{self.agent}]: empty")

@@ -1,0 +1,95 @@
+"""The observation and action layout of each agent, defined once.
+
+Training, evaluation, export and the MAVLink flight bridge all read these
+constants, so an observation means the same thing everywhere. Field order is
+part of the exported policy's contract: append, never reorder.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+AGENTS: tuple[str, str] = ("uav", "ugv")
+
+# --- UAV -------------------------------------------------------------------
+# Forward beams: horizontal, in the body's heading frame, at flight altitude.
+UAV_FORWARD_BEAM_ANGLES_DEG: tuple[float, ...] = (-60.0, -45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0, 60.0)
+# Down beams: same azimuths relative to heading, tilted down by the layout's
+# ``down_beam_tilt_deg``; each reports (normalised distance, victim flag).
+UAV_DOWN_BEAM_ANGLES_DEG: tuple[float, ...] = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
+UAV_ACTION_NAMES: tuple[str, ...] = ("roll_rate", "pitch_rate", "yaw_rate", "thrust")
+UAV_ACTION_DIM = len(UAV_ACTION_NAMES)
+
+# --- UGV -------------------------------------------------------------------
+UGV_BEAM_ANGLES_DEG: tuple[float, ...] = tuple(float(a) for a in range(-90, 91, 10))  # 19 beams
+# The paper's Table I: (speed m/s, turn direction; -1 = left).
+UGV_ACTIONS: tuple[tuple[float, int], ...] = (
+    (1.5, -1), (1.5, 0), (1.5, 1),
+    (3.0, -1), (3.0, 0), (3.0, 1),
+    (0.75, -1), (0.75, 1),
+)
+UGV_NUM_ACTIONS = len(UGV_ACTIONS)
+
+
+@dataclass(frozen=True)
+class ObsField:
+    name: str
+    size: int
+
+
+def _layout(fields: list[ObsField]) -> dict[str, slice]:
+    out: dict[str, slice] = {}
+    start = 0
+    for f in fields:
+        out[f.name] = slice(start, start + f.size)
+        start += f.size
+    return out
+
+
+UAV_OBS_FIELDS: list[ObsField] = [
+    ObsField("forward_ranges", len(UAV_FORWARD_BEAM_ANGLES_DEG)),  # distance / range, 1 = nothing hit
+    ObsField("down_ranges", len(UAV_DOWN_BEAM_ANGLES_DEG)),        # 3-D distance / range
+    ObsField("down_victim", len(UAV_DOWN_BEAM_ANGLES_DEG)),        # 1 if the beam hit the victim
+    ObsField("position", 3),                                      # x, y (m, world), altitude (m, up)
+    ObsField("quaternion", 4),                                    # w, x, y, z body->world (z down, NED-like)
+    ObsField("prev_action", UAV_ACTION_DIM),                      # last action in [-1, 1]
+]
+UGV_OBS_FIELDS: list[ObsField] = [
+    ObsField("ranges", len(UGV_BEAM_ANGLES_DEG)),  # distance / range, distance only
+    ObsField("uav_rel", 2),                        # UAV position minus UGV position in the UGV body frame (m)
+    ObsField("uav_bearing", 1),                    # angle to the UAV from the UGV heading / pi, in [-1, 1]
+    ObsField("position", 2),                       # x, y (m, world)
+    ObsField("heading", 2),                        # cos, sin of yaw
+    ObsField("prev_action", UGV_NUM_ACTIONS),      # one-hot of the last action (all zero at reset)
+]
+UAV_OBS_SLICES = _layout(UAV_OBS_FIELDS)
+UGV_OBS_SLICES = _layout(UGV_OBS_FIELDS)
+UAV_OBS_DIM = sum(f.size for f in UAV_OBS_FIELDS)
+UGV_OBS_DIM = sum(f.size for f in UGV_OBS_FIELDS)
+
+OBS_DIM: dict[str, int] = {"uav": UAV_OBS_DIM, "ugv": UGV_OBS_DIM}
+OBS_SLICES: dict[str, dict[str, slice]] = {"uav": UAV_OBS_SLICES, "ugv": UGV_OBS_SLICES}
+
+
+@dataclass(frozen=True)
+class ActionSpec:
+    """What a policy must output for an agent."""
+
+    kind: str  # "continuous" (Box [-1, 1]^dim) or "discrete" (n choices)
+    dim: int   # continuous: vector length; discrete: number of choices
+
+    @property
+    def is_continuous(self) -> bool:
+        return self.kind == "continuous"
+
+
+ACTION_SPECS: dict[str, ActionSpec] = {
+    "uav": ActionSpec("continuous", UAV_ACTION_DIM),
+    "ugv": ActionSpec("discrete", UGV_NUM_ACTIONS),
+}
+
+
+def split_obs(agent: str, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """Name the fields of one observation (for debugging, telemetry, the bridge)."""
+    return {name: obs[..., s] for name, s in OBS_SLICES[agent].items()}
