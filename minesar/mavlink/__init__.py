@@ -1,1 +1,52 @@
-"""minesar/mavlink"""
+"""MAVLink message layer: the UAV command contract and the observation telemetry.
+
+Pure numpy + pymavlink (MAVLink 2, ``pymavlink.dialects.v20.common``); no torch, no zenoh, so
+the simulator, the exported policy and the flight bridge can all import it.
+"""
+from .commands import (
+    TYPE_MASK_IGNORE_ATTITUDE,
+    CommandDecoder,
+    CommandEncoder,
+    CommandScales,
+    RateThrustCommand,
+    action_to_command,
+    command_to_action,
+)
+from .telemetry import (
+    OBSTACLE_SECTORS,
+    UINT16_UNKNOWN,
+    AttitudeQuaternion,
+    DownBeams,
+    LandingTarget,
+    LocalPositionNED,
+    ObstacleScan,
+    ObstacleSectors,
+    Telemetry,
+    TelemetryDecoder,
+    TelemetryEncoder,
+    beam_to_landing_angles,
+    landing_angles_to_beam,
+)
+
+__all__ = [
+    "TYPE_MASK_IGNORE_ATTITUDE",
+    "CommandDecoder",
+    "CommandEncoder",
+    "CommandScales",
+    "RateThrustCommand",
+    "action_to_command",
+    "command_to_action",
+    "OBSTACLE_SECTORS",
+    "UINT16_UNKNOWN",
+    "AttitudeQuaternion",
+    "DownBeams",
+    "LandingTarget",
+    "LocalPositionNED",
+    "ObstacleScan",
+    "ObstacleSectors",
+    "Telemetry",
+    "TelemetryDecoder",
+    "TelemetryEncoder",
+    "beam_to_landing_angles",
+    "landing_angles_to_beam",
+]

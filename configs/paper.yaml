@@ -1,0 +1,69 @@
+# MineSAR trainer config: the paper's Table "Hyperparameters used in Multi-stage RL".
+# Keys marked "paper" are the table's values, exactly. Keys marked "ours" are not in the
+# paper; the reason follows each. Read and checked by learner.config.load_config.
+
+max_steps: 20000000        # ours: env steps over which lr/beta/epsilon decay linearly; the paper
+                           # shows >10M UAV steps (Fig. 4) but gives no total
+reward_scale: 0.001        # ours: multiplies both reward signals before value learning. The paper's
+                           # rewards are O(10^4) and unnormalised; scaling both signals by one
+                           # constant leaves the batch-normalised advantage, hence the policy
+                           # gradient, unchanged and gives the value heads O(1..10) targets
+seed: 0                    # ours
+max_policy_lag: 2          # ours: drop segments more than 2 policy versions old (near on-policy)
+checkpoint_every: 50       # ours: numbered checkpoint every 50 updates (latest.pt every update)
+keep_checkpoints: 5        # ours: ML-Agents' keep_checkpoints default
+
+stage:                     # Algorithm 1
+  window: 10000            # paper: UAV env steps per window
+  threshold: 5000.0        # paper: mean UAV return of a good window
+  count: 50                # paper: consecutive good windows before stage 2
+  single_stage: false      # ours: true trains both agents from the start (baseline)
+
+agents:
+  uav:
+    learning_rate: 3.0e-4            # paper
+    beta: 0.03                       # paper (entropy coefficient)
+    epsilon: 0.2                     # paper (PPO clip; also the value clip)
+    lambd: 0.95                      # paper
+    learning_rate_schedule: linear   # paper
+    extrinsic_gamma: 0.99            # paper
+    extrinsic_strength: 1.0          # paper
+    curiosity_gamma: 0.99            # paper
+    curiosity_strength: 0.02         # paper
+    curiosity_learning_rate: 3.0e-4  # paper
+    curiosity_enabled: true          # ours: false = the paper's PPO2 baseline (no ICM)
+    curiosity_encoding_size: 128     # paper (ICM encoder output)
+    beta_schedule: linear            # ours: ML-Agents decays beta with the lr schedule
+    epsilon_schedule: linear         # ours: ML-Agents decays epsilon with the lr schedule
+    buffer_size: 4096                # ours: samples per update; smaller than ML-Agents' 10240 so a
+                                     # 2-core machine updates every few thousand steps
+    batch_size: 512                  # ours: 8 minibatches per epoch
+    num_epoch: 3                     # ours: ML-Agents default
+    time_horizon: 64                 # ours: ML-Agents default; segment length an actor sends
+    hidden_units: 256                # paper (2 hidden layers of 256)
+    num_layers: 2                    # paper
+    max_grad_norm: 0.5               # ours: CleanRL
+    value_clip: true                 # ours: ML-Agents clips the value change to epsilon per head
+  ugv:
+    learning_rate: 2.0e-4            # paper
+    beta: 0.03                       # paper
+    epsilon: 0.3                     # paper
+    lambd: 0.95                      # paper
+    learning_rate_schedule: linear   # paper
+    extrinsic_gamma: 0.99            # paper
+    extrinsic_strength: 1.0          # paper
+    curiosity_gamma: 0.99            # paper
+    curiosity_strength: 0.05         # paper
+    curiosity_learning_rate: 3.0e-4  # paper
+    curiosity_enabled: true          # ours (see uav)
+    curiosity_encoding_size: 128     # paper
+    beta_schedule: linear            # ours (see uav)
+    epsilon_schedule: linear         # ours
+    buffer_size: 4096                # ours (see uav)
+    batch_size: 512                  # ours
+    num_epoch: 3                     # ours
+    time_horizon: 64                 # ours
+    hidden_units: 256                # paper
+    num_layers: 2                    # paper
+    max_grad_norm: 0.5               # ours
+    value_clip: true                 # ours

@@ -1,0 +1,129 @@
+"""The paper's network: a gated MLP trunk shared by a policy head and two value heads.
+
+Paper, section IV: all observations concatenated, an input gate
+``x * sigmoid(W x + b)``, then two fully connected hidden layers of 256; policy and
+value share the trunk and have separate output layers.
+
+Choices the paper leaves open (ours):
+- activation SiLU (Swish), as in ML-Agents 0.28 which the paper trained with;
+- orthogonal init (CleanRL): hidden sqrt(2), policy head 0.01, value heads 1.0;
+- continuous policy: a Gaussian whose mean is the raw (tanh-free) head output and whose
+  log-std is a learned state-independent vector (ML-Agents' default, init 0 = std 1). The
+  env clips the sample to [-1, 1]; the log-prob is that of the unclipped sample;
+- continuous entropy is the *mean* over action dimensions (ML-Agents'
+  GaussianDistInstance.entropy), so the paper's beta means what it meant there;
+  log-prob is the sum over dimensions (a proper joint density for the PPO ratio).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import nn
+from torch.distributions import Categorical, Distribution, Normal
+
+from minesar.sim.spec import ActionSpec
+
+VALUE_HEADS: tuple[str, str] = ("extrinsic", "curiosity")
+
+
+def layer_init(layer: nn.Linear, gain: float = math.sqrt(2.0), bias: float = 0.0) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+class GatedMLP(nn.Module):
+    """``x * sigmoid(W x + b)`` followed by ``layers`` hidden layers of ``hidden`` units."""
+
+    def __init__(self, in_dim: int, hidden: int = 256, layers: int = 2) -> None:
+        super().__init__()
+        if in_dim < 1 or hidden < 1 or layers < 1:
+            raise ValueError(f"GatedMLP: in_dim={in_dim}, hidden={hidden}, layers={layers} must be >= 1")
+        self.in_dim = in_dim
+        self.out_dim = hidden
+        self.gate = layer_init(nn.Linear(in_dim, in_dim), gain=1.0)
+        body: list[nn.Module] = []
+        width = in_dim
+        for _ in range(layers):
+            body += [layer_init(nn.Linear(width, hidden)), nn.SiLU()]
+            width = hidden
+        self.body = nn.Sequential(*body)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x * torch.sigmoid(self.gate(x)))
+
+
+class ActorCritic(nn.Module):
+    """Shared gated trunk; policy head; value heads ``VALUE_HEADS`` (extrinsic, curiosity).
+
+    All inputs are *normalised* observations ``[N, obs_dim]``. Values are ``[N, 2]`` in
+    the order of ``VALUE_HEADS``.
+    """
+
+    def __init__(self, obs_dim: int, action_spec: ActionSpec, hidden: int = 256, layers: int = 2) -> None:
+        super().__init__()
+        if action_spec.kind not in ("continuous", "discrete"):
+            raise ValueError(f"ActorCritic: unknown action kind {action_spec.kind!r}")
+        self.obs_dim = obs_dim
+        self.action_spec = action_spec
+        self.net_kwargs: dict[str, Any] = {
+            "obs_dim": int(obs_dim),
+            "action_kind": action_spec.kind,
+            "action_dim": int(action_spec.dim),
+            "hidden": int(hidden),
+            "layers": int(layers),
+        }
+        self.trunk = GatedMLP(obs_dim, hidden, layers)
+        self.policy_head = layer_init(nn.Linear(hidden, action_spec.dim), gain=0.01)
+        if action_spec.is_continuous:
+            self.log_std = nn.Parameter(torch.zeros(action_spec.dim))
+        self.value_head = layer_init(nn.Linear(hidden, len(VALUE_HEADS)), gain=1.0)
+
+    @classmethod
+    def from_kwargs(cls, net_kwargs: dict[str, Any]) -> "ActorCritic":
+        """Rebuild from ``net_kwargs`` (as stored in policy files and weights messages)."""
+        spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
+        return cls(int(net_kwargs["obs_dim"]), spec, int(net_kwargs["hidden"]), int(net_kwargs["layers"]))
+
+    def _dist_from_features(self, h: torch.Tensor) -> Distribution:
+        out = self.policy_head(h)
+        if self.action_spec.is_continuous:
+            return Normal(out, self.log_std.exp().expand_as(out))
+        return Categorical(logits=out)
+
+    def forward(self, obs_norm: torch.Tensor) -> tuple[Distribution, torch.Tensor]:
+        h = self.trunk(obs_norm)
+        return self._dist_from_features(h), self.value_head(h)
+
+    def dist(self, obs_norm: torch.Tensor) -> Distribution:
+        return self._dist_from_features(self.trunk(obs_norm))
+
+    def values(self, obs_norm: torch.Tensor) -> torch.Tensor:
+        return self.value_head(self.trunk(obs_norm))
+
+    def log_prob(self, dist: Distribution, actions: torch.Tensor) -> torch.Tensor:
+        """Joint log-prob ``[N]`` (summed over continuous dimensions)."""
+        lp = dist.log_prob(actions)
+        return lp.sum(-1) if self.action_spec.is_continuous else lp
+
+    def entropy(self, dist: Distribution) -> torch.Tensor:
+        """Entropy ``[N]``; mean over continuous dimensions (ML-Agents convention)."""
+        ent = dist.entropy()
+        return ent.mean(-1) if self.action_spec.is_continuous else ent
+
+    @torch.no_grad()
+    def act(self, obs_norm: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample (or take the mode): ``(action, logp, values)``; continuous actions unclipped."""
+        dist, values = self(obs_norm)
+        if deterministic:
+            action = dist.mean if self.action_spec.is_continuous else dist.probs.argmax(-1)
+        else:
+            action = dist.sample()
+        return action, self.log_prob(dist, action), values
+
+    def evaluate(self, obs_norm: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(logp [N], entropy [N], values [N, 2])`` of given actions, with grad."""
+        dist, values = self(obs_norm)
+        return self.log_prob(dist, actions), self.entropy(dist), values

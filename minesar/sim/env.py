@@ -1,0 +1,356 @@
+"""The two-agent mine search env (PettingZoo Parallel API, agents ``uav`` and ``ugv``).
+
+Episode rules (the paper leaves these open; decided here):
+- Stage 1: only the UAV acts (``env.agents == ["uav"]``); the UGV stands at its start.
+  The episode ends when the UAV arrives, collides or the time limit passes.
+- Stage 2: both act. When the UAV arrives first its own episode ends (terminated, it
+  got r_arrive) and it holds position over the victim, still visible to the UGV,
+  which carries on. If the UAV collides, the UGV's episode is cut (truncated: not its
+  doing). If the UGV arrives or collides the episode ends for both (the UAV, if still
+  flying, is truncated). Success = the UGV within theta_1 of the victim.
+- Continuous UAV actions outside [-1, 1] are clipped (the MAVLink scales assume the
+  range); NaN/inf, a wrong shape or an unknown agent raise ValueError.
+- Every UAV action is packed into a MAVLink 2 SET_ATTITUDE_TARGET and decoded by the
+  simulated autopilot before it reaches the dynamics (``mavlink=False`` bypasses the
+  bytes, for measuring their cost only).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
+                                      action_to_command)
+from minesar.sim.layout import Layout, load_layout, random_layout
+from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
+from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UAV_OBS_DIM,
+                              UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, UGV_OBS_DIM)
+from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
+from minesar.sim.ugv import UGVParams, UGVState, ugv_step
+from minesar.sim.world import MineWorld
+
+_RAD = math.pi / 180.0
+_FWD = tuple(a * _RAD for a in UAV_FORWARD_BEAM_ANGLES_DEG)
+_DOWN = tuple(a * _RAD for a in UAV_DOWN_BEAM_ANGLES_DEG)
+_UGV = tuple(a * _RAD for a in UGV_BEAM_ANGLES_DEG)
+
+
+def _obs_space(agent: str) -> spaces.Box:
+    big = 1e4
+    if agent == "uav":
+        nf, nd = len(_FWD), len(_DOWN)
+        low = [0.0] * (nf + 2 * nd) + [-big, -big, -big] + [-1.0] * 4 + [-1.0] * 4
+        high = [1.0] * (nf + 2 * nd) + [big, big, big] + [1.0] * 4 + [1.0] * 4
+    else:
+        n = len(_UGV)
+        low = [0.0] * n + [-big, -big] + [-1.0] + [-big, -big] + [-1.0, -1.0] + [0.0] * UGV_NUM_ACTIONS
+        high = [1.0] * n + [big, big] + [1.0] + [big, big] + [1.0, 1.0] + [1.0] * UGV_NUM_ACTIONS
+    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+
+class MineEnv(ParallelEnv):
+    metadata = {"render_modes": ["rgb_array"], "name": "minesar_mine_v0", "render_fps": 10}
+
+    def __init__(self, layout: str | Layout = "original", stage: int = 2, seed: int | None = None,
+                 render_mode: str | None = None, *, rewards: RewardParams | None = None,
+                 uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
+                 command_scales: CommandScales | None = None, mavlink: bool = True,
+                 randomize_layout: bool = False) -> None:
+        if stage not in (1, 2):
+            raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']}")
+        self.base_layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+        self.stage = stage
+        self.render_mode = render_mode
+        self.rewards = rewards or RewardParams()
+        self.uav_params = uav_params or UAVParams()
+        self.ugv_params = ugv_params or UGVParams()
+        self.command_scales = command_scales or CommandScales()
+        self.use_mavlink = mavlink
+        self.randomize_layout = randomize_layout
+        self.possible_agents = ["uav", "ugv"]
+        self.agents: list[str] = []
+        self.observation_spaces = {a: _obs_space(a) for a in self.possible_agents}
+        self.action_spaces = {
+            "uav": spaces.Box(-1.0, 1.0, (4,), np.float32),
+            "ugv": spaces.Discrete(UGV_NUM_ACTIONS),
+        }
+        self._seed = seed
+        self.np_random = np.random.default_rng(seed)
+        self._build(self.base_layout)
+        self.dyn = UAVDynamics(self.uav_params, self.command_scales)
+        self.encoder = CommandEncoder()
+        self.decoder = CommandDecoder()
+        self.uav = UAVState(*self.layout.uav_start)
+        self.ugv = UGVState(*self.layout.ugv_start)
+        self.victim_branch = 0
+        self.trajectory: dict[str, list[tuple[float, ...]]] = {"uav": [], "ugv": []}
+        self.mavlink_dropped = 0
+
+    # ------------------------------------------------------------------ setup
+    def _build(self, layout: Layout) -> None:
+        self.layout = layout
+        self.world = MineWorld(layout)
+        self.dt = 1.0 / layout.control_hz
+        self.max_steps = layout.max_steps
+        self._tilt = layout.down_beam_tilt_deg * _RAD
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    def manifest(self) -> dict[str, Any]:
+        """What an exported policy needs to fly: command scales, rates, sensor geometry."""
+        L = self.layout
+        return {
+            "command_scales": self.command_scales.to_dict(),
+            "control_hz": L.control_hz,
+            "uav_params": dataclasses.asdict(self.uav_params),
+            "sensors": {
+                "uav_forward_beam_angles_deg": list(UAV_FORWARD_BEAM_ANGLES_DEG),
+                "uav_down_beam_angles_deg": list(UAV_DOWN_BEAM_ANGLES_DEG),
+                "uav_forward_range": L.uav_forward_range, "uav_down_range": L.uav_down_range,
+                "down_beam_tilt_deg": L.down_beam_tilt_deg,
+                "ugv_beam_angles_deg": list(UGV_BEAM_ANGLES_DEG), "ugv_lidar_range": L.ugv_lidar_range,
+            },
+        }
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+        rng = self.np_random
+        if self.randomize_layout:
+            self._build(random_layout(int(rng.integers(2**31)), self.base_layout))
+        options = options or {}
+        branch = options.get("victim_branch")
+        if branch is None:
+            branch = int(rng.integers(2))
+        if branch not in (0, 1):
+            raise ValueError(f"options.victim_branch: must be 0 or 1, got {branch!r}")
+        self.victim_branch = int(branch)
+        self.victim = self.world.place_victim(self.victim_branch)
+        L = self.layout
+        j = L.start_jitter
+        ux, uy, ua = L.uav_start
+        gx, gy = L.ugv_start
+        self.uav = UAVState(ux + rng.uniform(-j, j), uy + rng.uniform(-j, j), ua)
+        self.ugv = UGVState(gx + rng.uniform(-j, j), gy + rng.uniform(-j, j))
+        self.t = 0
+        self.uav_done = False
+        self.ugv_done = self.stage == 1
+        self.uav_prev_action = np.zeros(4, np.float32)
+        self.ugv_prev_action = -1
+        self.d_cross = math.hypot(self.victim[0] - L.x_cross, self.victim[1])
+        self._uav_d = self._dist(self.uav.x, self.uav.y)
+        self._ugv_d = self._dist(self.ugv.x, self.ugv.y)
+        self.agents = ["uav"] if self.stage == 1 else ["uav", "ugv"]
+        self.returns = {"uav": 0.0, "ugv": 0.0}
+        self.outcome = {a: {"arrived": False, "collided": False, "timeout": False} for a in self.possible_agents}
+        self.trajectory = {"uav": [(self.uav.x, self.uav.y, self.uav.altitude)], "ugv": [(self.ugv.x, self.ugv.y)]}
+        self._last_cmd = RateThrustCommand(0.0, 0.0, 0.0, self.command_scales.hover_thrust)
+        obs = {a: self._observe(a) for a in self.agents}
+        return obs, {a: self._info(a) for a in self.agents}
+
+    def _dist(self, x: float, y: float) -> float:
+        return math.hypot(x - self.victim[0], y - self.victim[1])
+
+    def _check_actions(self, actions: dict) -> dict:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: expected a dict keyed by agent, got {type(actions).__name__}")
+        for a in actions:
+            if a not in self.possible_agents:
+                raise ValueError(f"actions: unknown agent {a!r} (agents: {self.possible_agents})")
+        for a in self.agents:
+            if a not in actions:
+                raise ValueError(f"actions[{a!r}]: missing action for an active agent")
+        out = {}
+        if "uav" in self.agents:
+            act = np.asarray(actions["uav"], dtype=np.float64)
+            if act.shape != (4,):
+                raise ValueError(f"actions['uav']: expected shape (4,), got {act.shape}")
+            if not np.all(np.isfinite(act)):
+                raise ValueError(f"actions['uav']: non-finite values {act.tolist()}")
+            out["uav"] = np.clip(act, -1.0, 1.0)
+        if "ugv" in self.agents:
+            raw = actions["ugv"]
+            arr = np.asarray(raw)
+            if arr.shape not in ((), (1,)) or arr.dtype.kind not in "iu":
+                if arr.shape in ((), (1,)) and arr.dtype.kind == "f" and np.isfinite(arr).all() and float(arr.reshape(-1)[0]).is_integer():
+                    arr = arr.astype(np.int64)
+                else:
+                    raise ValueError(f"actions['ugv']: expected one integer in 0..{UGV_NUM_ACTIONS - 1}, got {raw!r}")
+            v = int(arr.reshape(-1)[0])
+            if not 0 <= v < UGV_NUM_ACTIONS:
+                raise ValueError(f"actions['ugv']: {v} is outside 0..{UGV_NUM_ACTIONS - 1}")
+            out["ugv"] = v
+        return out
+
+    def _uav_command(self, action: np.ndarray) -> RateThrustCommand:
+        cmd = action_to_command(action, self.command_scales)
+        if not self.use_mavlink:
+            return cmd
+        frame = self.encoder.encode(cmd, int(self.t * self.dt * 1000) & 0xFFFFFFFF)
+        got = self.decoder.decode(frame)
+        if not got:  # the autopilot holds the last valid setpoint, as PX4/ArduPilot do
+            self.mavlink_dropped += 1
+            return self._last_cmd
+        return got[-1]
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise ValueError("step() called on a finished episode: call reset() first")
+        acts = self._check_actions(actions)
+        L, W, P, R = self.layout, self.world, self.uav_params, self.rewards
+        dt = self.dt
+        self.t += 1
+        rewards: dict[str, float] = {}
+        term = {a: False for a in self.agents}
+        trunc = {a: False for a in self.agents}
+        u, g = self.uav, self.ugv
+        uav_collided = ugv_collided = uav_arrived = ugv_arrived = False
+        # --- UAV
+        if "uav" in self.agents:
+            cmd = self._uav_command(acts["uav"])
+            self._last_cmd = cmd
+            x0, y0, d0 = u.x, u.y, self._uav_d
+            self.dyn.step(u, cmd, dt)
+            bottom = u.altitude - P.half_height
+            uav_collided = (bottom <= 0.0 or u.altitude + P.half_height >= L.tunnel_height
+                            or W.body_collides((x0, y0), (u.x, u.y), P.radius, bottom))
+            self._uav_d = self._dist(u.x, u.y)
+            uav_arrived = (not uav_collided) and self._uav_d < L.theta_1
+            terms = uav_terms(R, x_prev=x0, x=u.x, d_prev=d0, d_t=self._uav_d, x_cross=L.x_cross,
+                              d_cross=self.d_cross, arrived=uav_arrived, collided=uav_collided)
+            rewards["uav"] = sum(terms.values())
+            self.uav_prev_action = acts["uav"].astype(np.float32)
+            self.trajectory["uav"].append((u.x, u.y, u.altitude))
+        # --- UGV
+        if "ugv" in self.agents:
+            a = acts["ugv"]
+            x0, y0, d0 = g.x, g.y, self._ugv_d
+            ugv_step(g, a, self.ugv_params, dt)
+            ugv_collided = W.body_collides((x0, y0), (g.x, g.y), self.ugv_params.radius, 0.0)
+            self._ugv_d = self._dist(g.x, g.y)
+            ugv_arrived = (not ugv_collided) and self._ugv_d < L.theta_1
+            terms = ugv_terms(R, x_prev=x0, x=g.x, d_prev=d0, d_t=self._ugv_d, x_cross=L.x_cross,
+                              d_cross=self.d_cross, d_to_uav=math.hypot(u.x - g.x, u.y - g.y),
+                              theta_2=L.theta_2, x_uav=u.x, arrived=ugv_arrived, collided=ugv_collided)
+            rewards["ugv"] = sum(terms.values())
+            self.ugv_prev_action = a
+            self.trajectory["ugv"].append((g.x, g.y))
+        W.space.step(dt)
+        # --- episode bookkeeping
+        if "uav" in self.agents:
+            self.outcome["uav"]["arrived"] = uav_arrived
+            self.outcome["uav"]["collided"] = uav_collided
+            if uav_arrived or uav_collided:
+                term["uav"] = True
+                u.vx = u.vy = u.vz = 0.0  # holds position over the victim
+        if "ugv" in self.agents:
+            self.outcome["ugv"]["arrived"] = ugv_arrived
+            self.outcome["ugv"]["collided"] = ugv_collided
+            if ugv_arrived or ugv_collided:
+                term["ugv"] = True
+                if "uav" in self.agents and not term["uav"]:
+                    trunc["uav"] = True
+            if uav_collided and not term["ugv"]:
+                trunc["ugv"] = True
+        if self.t >= self.max_steps:
+            for a in self.agents:
+                if not term[a]:
+                    trunc[a] = True
+                    self.outcome[a]["timeout"] = True
+        for a, r in rewards.items():
+            self.returns[a] += r
+        obs = {a: self._observe(a) for a in self.agents}
+        infos = {a: self._info(a) for a in self.agents}
+        self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
+        return obs, rewards, term, trunc, infos
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self, agent: str) -> np.ndarray:
+        L, W = self.layout, self.world
+        if agent == "uav":
+            u = self.uav
+            yaw, alt = u.yaw, u.altitude
+            vals = W.lidar(u.x, u.y, yaw, _FWD, L.uav_forward_range, alt)
+            victim_flags = []
+            for az in _DOWN:
+                d, v = W.down_beam(u.x, u.y, alt, yaw + az, self._tilt, L.uav_down_range)
+                vals.append(d)
+                victim_flags.append(1.0 if v else 0.0)
+            vals.extend(victim_flags)
+            vals.extend((u.x, u.y, alt, u.qw, u.qx, u.qy, u.qz))
+            out = np.empty(UAV_OBS_DIM, np.float32)
+            out[: len(vals)] = vals
+            out[len(vals):] = self.uav_prev_action
+            return out
+        g, u = self.ugv, self.uav
+        vals = W.lidar(g.x, g.y, g.yaw, _UGV, L.ugv_lidar_range, L.ugv_lidar_height)
+        dx, dy = u.x - g.x, u.y - g.y
+        c, s = math.cos(g.yaw), math.sin(g.yaw)
+        rx, ry = c * dx + s * dy, -s * dx + c * dy
+        vals.extend((rx, ry, math.atan2(ry, rx) / math.pi, g.x, g.y, c, s))
+        out = np.zeros(UGV_OBS_DIM, np.float32)
+        out[: len(vals)] = vals
+        if self.ugv_prev_action >= 0:
+            out[len(vals) + self.ugv_prev_action] = 1.0
+        return out
+
+    @property
+    def task_success(self) -> bool:
+        """Stage 1: the UAV arrived; stage 2: the UGV reached the victim (the paper's Table III)."""
+        return self.outcome["uav"]["arrived"] if self.stage == 1 else self.outcome["ugv"]["arrived"]
+
+    def _info(self, agent: str) -> dict[str, Any]:
+        o = self.outcome[agent]
+        success = self.task_success
+        return {"arrived": o["arrived"], "collided": o["collided"], "timeout": o["timeout"],
+                "victim_branch": self.victim_branch, "success": success, "episode_return": self.returns[agent],
+                "t": self.t}
+
+    # ------------------------------------------------------------------ render
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from minesar.sim.render import render_rgb
+        return render_rgb(self)
+
+    def close(self) -> None:
+        pass
+
+    def state(self) -> np.ndarray:
+        u, g = self.uav, self.ugv
+        return np.array([u.x, u.y, u.altitude, u.vx, u.vy, u.vz, u.qw, u.qx, u.qy, u.qz, g.x, g.y, g.yaw,
+                         self.victim[0], self.victim[1]], np.float32)
+
+
+_ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout"}
+_LAYOUT_FIELDS = {f.name for f in dataclasses.fields(Layout)}
+
+
+def make_env(layout: str | Layout = "original", stage: int = 2, seed: int | None = None,
+             render_mode: str | None = None, **overrides: Any) -> MineEnv:
+    """Build the env. ``overrides`` may name any Layout field (``tunnel_width=12``), ``shaping``
+    ("potential" | "literal"), or one of: rewards, uav_params, ugv_params, command_scales,
+    mavlink, randomize_layout. Anything else is refused."""
+    lay_over = {k: v for k, v in overrides.items() if k in _LAYOUT_FIELDS}
+    env_kw = {k: v for k, v in overrides.items() if k in _ENV_KWARGS}
+    shaping = overrides.get("shaping")
+    unknown = sorted(set(overrides) - _LAYOUT_FIELDS - _ENV_KWARGS - {"shaping"})
+    if unknown:
+        raise ValueError(f"make_env: unknown override(s) {unknown}")
+    if shaping is not None:
+        base = env_kw.get("rewards") or RewardParams()
+        env_kw["rewards"] = dataclasses.replace(base, shaping=shaping)
+    lay = load_layout(layout, **lay_over) if (lay_over or not isinstance(layout, Layout)) else layout
+    return MineEnv(lay, stage=stage, seed=seed, render_mode=render_mode, **env_kw)

@@ -1,0 +1,346 @@
+"""Mine layouts as data: a dataclass, a YAML loader that refuses bad files, builtins,
+and a seeded random generator for domain randomisation.
+
+Frame: x along the tunnel (the UGV starts near x=0 and drives +x), y to the right,
+altitude up. The main tunnel runs from x=0 to x=``tunnel_length`` (the fork centre,
+the paper's x_cross); two branches leave the fork centre at +-``fork_angle_deg``
+from the tunnel axis (``fork_angle_deg`` is each branch's turn, not the angle
+between them). The victim lies in one branch, ``victim_distance`` metres from the
+fork centre, ``target_angle_deg`` off that branch's axis towards its outer wall.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "layouts"
+BUILTIN_LAYOUTS = ("original", "complex")
+
+OBSTACLE_KINDS = ("pillar", "rock")
+
+
+class LayoutError(ValueError):
+    """A layout file or override is invalid; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    kind: str          # "pillar" blocks both vehicles at any altitude; "rock" blocks the UGV and a UAV below its top
+    x: float
+    y: float
+    radius: float      # obstacles are upright cylinders
+    height: float      # m; pillars reach the ceiling
+
+
+@dataclass(frozen=True)
+class ObstacleGenerator:
+    """Seeded obstacle placement used when a layout lists none explicitly."""
+
+    pillars: int = 4
+    rocks: int = 4
+    x_min: float = 6.0
+    x_margin_before_fork: float = 4.0    # keep the fork entrance clear
+    pillar_radius: tuple[float, float] = (0.4, 0.8)
+    rock_radius: tuple[float, float] = (0.4, 0.9)
+    rock_height: tuple[float, float] = (0.4, 0.9)
+    min_gap: float = 2.2                 # free space kept between obstacles and to walls (UGV must pass)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Layout:
+    name: str = "custom"
+    # geometry (m, degrees)
+    tunnel_length: float = 30.0          # start to fork centre (x_cross)
+    tunnel_width: float = 8.0
+    tunnel_height: float = 4.0           # ceiling for the UAV
+    fork_angle_deg: float = 60.0         # each branch's angle from the tunnel axis
+    branch_length: float = 16.0          # along the branch axis from the fork centre
+    branch_width: float = 6.0
+    wall_thickness: float = 0.2
+    # victim
+    victim_distance: float = 9.0         # from the fork centre
+    target_angle_deg: float = 8.0        # off the branch axis, towards the outer wall
+    victim_radius: float = 0.6
+    victim_height: float = 1.0
+    # obstacles: explicit list, else the generator
+    obstacles: tuple[Obstacle, ...] = ()
+    generator: ObstacleGenerator | None = None
+    # task thresholds
+    theta_1: float = 1.5                 # arrival: planar distance to the victim (both agents)
+    theta_2: float = 4.0                 # UGV "near the UAV" distance for r_distance
+    time_limit_s: float = 60.0
+    control_hz: float = 10.0
+    # start poses
+    ugv_start: tuple[float, float] = (2.0, 0.0)
+    uav_start: tuple[float, float, float] = (3.0, 0.0, 1.5)   # x, y, altitude
+    start_jitter: float = 0.3            # uniform +- on start x/y at reset (m)
+    # sensors
+    uav_forward_range: float = 10.0
+    uav_down_range: float = 12.0
+    down_beam_tilt_deg: float = 15.0     # below the horizontal
+    ugv_lidar_range: float = 10.0
+    ugv_lidar_height: float = 0.3        # the UGV's beams pass over rocks lower than this
+
+    # ---- derived geometry -------------------------------------------------
+    @property
+    def x_cross(self) -> float:
+        return self.tunnel_length
+
+    @property
+    def fork_center(self) -> tuple[float, float]:
+        return (self.tunnel_length, 0.0)
+
+    def branch_direction(self, branch: int) -> tuple[float, float]:
+        """Unit vector of branch 0 (left, -y) or 1 (right, +y)."""
+        phi = math.radians(self.fork_angle_deg) * (-1.0 if branch == 0 else 1.0)
+        return (math.cos(phi), math.sin(phi))
+
+    def victim_position(self, branch: int) -> tuple[float, float]:
+        sign = -1.0 if branch == 0 else 1.0
+        phi = sign * math.radians(self.fork_angle_deg + self.target_angle_deg)
+        cx, cy = self.fork_center
+        return (cx + self.victim_distance * math.cos(phi), cy + self.victim_distance * math.sin(phi))
+
+    @property
+    def max_steps(self) -> int:
+        return int(round(self.time_limit_s * self.control_hz))
+
+    def outline(self) -> list[tuple[float, float]]:
+        """Free-space boundary polygon (closed implicitly): main tunnel walls meet each branch's
+        outer wall where the lines cross; the inner walls meet at the divider apex."""
+        L, W, w = self.tunnel_length, self.tunnel_width / 2.0, self.branch_width / 2.0
+        p0 = math.radians(self.fork_angle_deg)
+        s_a = (W - w * math.cos(p0)) / math.sin(p0)        # branch param where the outer wall meets y=+-W
+        x_a = L + s_a * math.cos(p0) - w * math.sin(p0)
+        apex = (L + w / math.sin(p0), 0.0)
+        pts_right: list[tuple[float, float]] = []
+        for sign in (-1.0, 1.0):
+            d = (math.cos(p0), sign * math.sin(p0))
+            # the outer normal points away from the tunnel axis (the sign of the branch's y)
+            cand = (-d[1], d[0])
+            n_out = cand if cand[1] * sign > 0 else (d[1], -d[0])
+            n_in = (-n_out[0], -n_out[1])
+            B = self.branch_length
+            outer_end = (L + B * d[0] + w * n_out[0], B * d[1] + w * n_out[1])
+            inner_end = (L + B * d[0] + w * n_in[0], B * d[1] + w * n_in[1])
+            corner = (x_a, sign * W)
+            pts_right.append((corner, outer_end, inner_end))  # type: ignore[arg-type]
+        (cl, ol, il), (cr, orr, ir) = pts_right
+        return [(0.0, -W), cl, ol, il, apex, ir, orr, cr, (0.0, W)]
+
+    # ---- obstacles ----------------------------------------------------------
+    def resolved_obstacles(self) -> tuple[Obstacle, ...]:
+        if self.obstacles or self.generator is None:
+            return self.obstacles
+        return generate_obstacles(self, self.generator)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["obstacles"] = [dataclasses.asdict(o) for o in self.obstacles]
+        return d
+
+
+# ---------------------------------------------------------------------------
+# validation
+_RANGES: dict[str, tuple[float, float]] = {
+    "tunnel_length": (10.0, 500.0),
+    "tunnel_width": (3.0, 40.0),
+    "tunnel_height": (2.0, 20.0),
+    "fork_angle_deg": (20.0, 90.0),
+    "branch_length": (5.0, 200.0),
+    "branch_width": (2.0, 30.0),
+    "wall_thickness": (0.01, 2.0),
+    "victim_distance": (1.0, 200.0),
+    "target_angle_deg": (-45.0, 45.0),
+    "victim_radius": (0.1, 3.0),
+    "victim_height": (0.1, 5.0),
+    "theta_1": (0.1, 20.0),
+    "theta_2": (0.1, 50.0),
+    "time_limit_s": (1.0, 3600.0),
+    "control_hz": (1.0, 100.0),
+    "start_jitter": (0.0, 5.0),
+    "uav_forward_range": (0.5, 200.0),
+    "uav_down_range": (0.5, 200.0),
+    "down_beam_tilt_deg": (1.0, 89.0),
+    "ugv_lidar_range": (0.5, 200.0),
+    "ugv_lidar_height": (0.0, 5.0),
+}
+
+
+def _check_range(where: str, value: Any, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise LayoutError(f"{where}: expected a number in [{lo}, {hi}], got {value!r}")
+    if not lo <= float(value) <= hi:
+        raise LayoutError(f"{where}: {value} is outside the allowed range [{lo}, {hi}]")
+    return float(value)
+
+
+def _pair(where: str, value: Any, lo: float, hi: float) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise LayoutError(f"{where}: expected [min, max], got {value!r}")
+    a, b = (_check_range(f"{where}[{i}]", v, lo, hi) for i, v in enumerate(value))
+    if a > b:
+        raise LayoutError(f"{where}: min {a} > max {b}")
+    return (a, b)
+
+
+def validate(layout: Layout) -> Layout:
+    """Check ranges and geometric consistency; raise LayoutError naming the field."""
+    for name, (lo, hi) in _RANGES.items():
+        _check_range(name, getattr(layout, name), lo, hi)
+    p0 = math.radians(layout.fork_angle_deg)
+    w = layout.branch_width / 2.0
+    apex_s = w / math.tan(p0)
+    s_a = (layout.tunnel_width / 2.0 - w * math.cos(p0)) / math.sin(p0)
+    if layout.branch_length < max(apex_s, s_a) + 2.0:
+        raise LayoutError(
+            f"branch_length: {layout.branch_length} too short for this width/angle (need > {max(apex_s, s_a) + 2.0:.2f})")
+    if layout.victim_distance > layout.branch_length - layout.victim_radius - 0.5:
+        raise LayoutError(f"victim_distance: {layout.victim_distance} must be < branch_length - victim_radius - 0.5")
+    lateral = layout.victim_distance * math.sin(math.radians(abs(layout.target_angle_deg)))
+    if lateral > w - layout.victim_radius:
+        raise LayoutError(
+            f"target_angle_deg: {layout.target_angle_deg} puts the victim {lateral:.2f} m off the branch axis; "
+            f"the branch half-width minus victim radius is {w - layout.victim_radius:.2f}")
+    for i, o in enumerate(layout.obstacles):
+        where = f"obstacles[{i}]"
+        if o.kind not in OBSTACLE_KINDS:
+            raise LayoutError(f"{where}.kind: {o.kind!r} is not one of {OBSTACLE_KINDS}")
+        _check_range(f"{where}.x", o.x, 0.0, layout.tunnel_length)
+        _check_range(f"{where}.y", o.y, -layout.tunnel_width / 2, layout.tunnel_width / 2)
+        _check_range(f"{where}.radius", o.radius, 0.05, 5.0)
+        _check_range(f"{where}.height", o.height, 0.05, 100.0)
+    ux, uy, ua = layout.uav_start
+    _check_range("uav_start[2]", ua, 0.3, layout.tunnel_height - 0.3)
+    for name, (sx, sy) in (("ugv_start", layout.ugv_start), ("uav_start", (ux, uy))):
+        _check_range(f"{name}[0]", sx, 0.5, layout.tunnel_length - 1.0)
+        _check_range(f"{name}[1]", sy, -layout.tunnel_width / 2 + 0.5, layout.tunnel_width / 2 - 0.5)
+    return layout
+
+
+# ---------------------------------------------------------------------------
+# loading
+def _build(data: dict[str, Any], source: str) -> Layout:
+    if not isinstance(data, dict):
+        raise LayoutError(f"{source}: a layout must be a mapping, got {type(data).__name__}")
+    fields = {f.name for f in dataclasses.fields(Layout)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise LayoutError(f"{source}: unknown field(s) {unknown}; known: {sorted(fields)}")
+    kw: dict[str, Any] = dict(data)
+    if "obstacles" in kw:
+        obs = kw["obstacles"] or []
+        if not isinstance(obs, list):
+            raise LayoutError(f"{source}: obstacles must be a list")
+        built = []
+        ofields = {f.name for f in dataclasses.fields(Obstacle)}
+        for i, o in enumerate(obs):
+            if not isinstance(o, dict) or set(o) != ofields:
+                raise LayoutError(f"{source}: obstacles[{i}] needs exactly the keys {sorted(ofields)}, got {o!r}")
+            built.append(Obstacle(kind=str(o["kind"]), x=o["x"], y=o["y"], radius=o["radius"], height=o["height"]))
+        kw["obstacles"] = tuple(built)
+    if kw.get("generator") is not None:
+        g = kw["generator"]
+        gfields = {f.name for f in dataclasses.fields(ObstacleGenerator)}
+        if not isinstance(g, dict) or set(g) - gfields:
+            raise LayoutError(f"{source}: generator has unknown keys {sorted(set(g) - gfields) if isinstance(g, dict) else g!r}")
+        gk = dict(g)
+        for key in ("pillar_radius", "rock_radius", "rock_height"):
+            if key in gk:
+                gk[key] = _pair(f"generator.{key}", gk[key], 0.05, 10.0)
+        for key in ("pillars", "rocks", "seed"):
+            if key in gk and (not isinstance(gk[key], int) or isinstance(gk[key], bool) or gk[key] < 0):
+                raise LayoutError(f"generator.{key}: expected a non-negative integer, got {gk[key]!r}")
+        kw["generator"] = ObstacleGenerator(**gk)
+    for key in ("ugv_start", "uav_start"):
+        if key in kw:
+            n = 2 if key == "ugv_start" else 3
+            if not isinstance(kw[key], (list, tuple)) or len(kw[key]) != n:
+                raise LayoutError(f"{key}: expected a list of {n} numbers, got {kw[key]!r}")
+            kw[key] = tuple(float(v) for v in kw[key])
+    if "name" in kw:
+        kw["name"] = str(kw["name"])
+    try:
+        layout = Layout(**kw)
+    except TypeError as e:  # pragma: no cover - guarded by the field check above
+        raise LayoutError(f"{source}: {e}") from e
+    return validate(layout)
+
+
+def load_layout(spec: str | Path | Layout, **overrides: Any) -> Layout:
+    """A builtin name ("original", "complex"), a YAML path, or a Layout; overrides replace fields."""
+    if isinstance(spec, Layout):
+        base = spec.to_dict()
+        base["obstacles"] = [dataclasses.asdict(o) for o in spec.obstacles]
+        if spec.generator is not None:
+            base["generator"] = dataclasses.asdict(spec.generator)
+        source = spec.name
+    else:
+        path = CONFIG_DIR / f"{spec}.yaml" if str(spec) in BUILTIN_LAYOUTS else Path(spec)
+        if not path.is_file():
+            raise LayoutError(f"layout {spec!r}: not a builtin ({', '.join(BUILTIN_LAYOUTS)}) and no such file {path}")
+        try:
+            base = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise LayoutError(f"{path}: not valid YAML: {e}") from e
+        source = str(path)
+        if isinstance(base, dict):
+            base.setdefault("name", path.stem)
+    if isinstance(base, dict):
+        base.update(overrides)
+    return _build(base, source)
+
+
+# ---------------------------------------------------------------------------
+# generation
+def generate_obstacles(layout: Layout, gen: ObstacleGenerator) -> tuple[Obstacle, ...]:
+    """Rejection-sample obstacles in the main tunnel so a UGV-sized gap always remains."""
+    rng = np.random.default_rng(gen.seed)
+    half = layout.tunnel_width / 2.0
+    x_hi = layout.tunnel_length - gen.x_margin_before_fork
+    placed: list[Obstacle] = []
+    kinds = ["pillar"] * gen.pillars + ["rock"] * gen.rocks
+    rng.shuffle(kinds)
+    for kind in kinds:
+        for _ in range(200):
+            r = float(rng.uniform(*(gen.pillar_radius if kind == "pillar" else gen.rock_radius)))
+            h = layout.tunnel_height if kind == "pillar" else float(rng.uniform(*gen.rock_height))
+            x = float(rng.uniform(gen.x_min, x_hi))
+            # keep a gap of min_gap to at least one wall so the tunnel stays passable
+            y_lim = half - r - 0.3
+            if y_lim <= 0:
+                break
+            y = float(rng.uniform(-y_lim, y_lim))
+            if half - abs(y) - r < gen.min_gap and half + abs(y) - r < gen.min_gap:
+                continue
+            if all(math.hypot(x - o.x, y - o.y) > r + o.radius + gen.min_gap for o in placed):
+                placed.append(Obstacle(kind, round(x, 3), round(y, 3), round(r, 3), round(h, 3)))
+                break
+    return tuple(sorted(placed, key=lambda o: o.x))
+
+
+def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, float] = (7.0, 15.0),
+                  fork_angle: tuple[float, float] = (35.0, 70.0), target_angle: tuple[float, float] = (0.0, 12.0),
+                  pillars: tuple[int, int] = (2, 6), rocks: tuple[int, int] = (2, 6)) -> Layout:
+    """A seeded random layout for domain randomisation (the paper's future work)."""
+    rng = np.random.default_rng(seed)
+    base = base or load_layout("original")
+    w = float(rng.uniform(*width))
+    fa = float(rng.uniform(*fork_angle))
+    bw = base.branch_width
+    p0 = math.radians(fa)
+    need = max((bw / 2) / math.tan(p0), (w / 2 - bw / 2 * math.cos(p0)) / math.sin(p0)) + 2.0
+    gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
+                            rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
+    lay = dataclasses.replace(base, name=f"random-{seed}", tunnel_width=w, fork_angle_deg=fa,
+                              branch_length=max(base.branch_length, need + base.victim_distance),
+                              target_angle_deg=float(rng.uniform(*target_angle)), obstacles=(), generator=gen)
+    lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
+    return validate(lay)

@@ -1,0 +1,186 @@
+"""The pymunk world of one mine: static walls, pillars, rocks and the victim, plus the
+queries every sensor and collision check is built from.
+
+2.5-D: pymunk holds the plane; heights live in the shapes' metadata. Pillars and walls
+are taller than the tunnel, rocks are low, the victim is a short cylinder. All
+contacts and beams are pymunk queries (segment queries, swept with a radius for the
+vehicles' bodies), never hand-written geometry against the map.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import pymunk
+
+from minesar.sim.layout import Layout, Obstacle
+
+CAT_WALL = 0b0001
+CAT_PILLAR = 0b0010
+CAT_ROCK = 0b0100
+CAT_VICTIM = 0b1000
+ALL_SOLID = CAT_WALL | CAT_PILLAR | CAT_ROCK
+
+TALL = 1e6  # height of walls and pillars: they block at any altitude
+
+
+def _filter(mask: int) -> pymunk.ShapeFilter:
+    return pymunk.ShapeFilter(categories=0b1, mask=mask)
+
+
+@dataclass
+class WorldCounters:
+    """How many pymunk queries the world made: the benchmark's floor replays as many."""
+
+    segment_queries: int = 0
+    point_queries: int = 0
+
+
+class MineWorld:
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.heights: dict[pymunk.Shape, float] = {}
+        self.counters = WorldCounters()
+        body = self.space.static_body
+        pts = layout.outline()
+        r = layout.wall_thickness / 2.0
+        self.walls: list[pymunk.Segment] = []
+        for a, b in zip(pts, pts[1:] + pts[:1]):
+            seg = pymunk.Segment(body, a, b, r)
+            seg.filter = pymunk.ShapeFilter(categories=CAT_WALL)
+            self.walls.append(seg)
+            self.heights[seg] = TALL
+        self.space.add(*self.walls)
+        self.obstacles: tuple[Obstacle, ...] = layout.resolved_obstacles()
+        self.rock_shapes: list[pymunk.Circle] = []
+        for o in self.obstacles:
+            c = pymunk.Circle(body, o.radius, (o.x, o.y))
+            c.filter = pymunk.ShapeFilter(categories=CAT_PILLAR if o.kind == "pillar" else CAT_ROCK)
+            self.heights[c] = TALL if o.kind == "pillar" else o.height
+            if o.kind == "rock":
+                self.rock_shapes.append(c)
+            self.space.add(c)
+        self.max_rock_height = max((o.height for o in self.obstacles if o.kind == "rock"), default=0.0)
+        self.min_rock_height = min((o.height for o in self.obstacles if o.kind == "rock"), default=TALL)
+        self.victim_shape = pymunk.Circle(body, layout.victim_radius, (0.0, 0.0))
+        self.victim_shape.filter = pymunk.ShapeFilter(categories=CAT_VICTIM)
+        self.victim_shape.sensor = True
+        self.space.add(self.victim_shape)
+        self.victim_xy = (0.0, 0.0)
+        self._f_tall = _filter(CAT_WALL | CAT_PILLAR)
+        self._f_rock = _filter(CAT_ROCK)
+        self._f_solid = _filter(ALL_SOLID)
+        self._f_victim = _filter(CAT_VICTIM)
+        self.space.step(1e-3)  # index the static shapes once
+
+    # ------------------------------------------------------------------
+    def place_victim(self, branch: int) -> tuple[float, float]:
+        x, y = self.layout.victim_position(branch)
+        body = self.space.static_body
+        self.space.remove(self.victim_shape)
+        self.victim_shape = pymunk.Circle(body, self.layout.victim_radius, (x, y))
+        self.victim_shape.filter = pymunk.ShapeFilter(categories=CAT_VICTIM)
+        self.victim_shape.sensor = True
+        self.space.add(self.victim_shape)
+        self.space.reindex_static()
+        self.victim_xy = (x, y)
+        return self.victim_xy
+
+    # ------------------------------------------------------------------
+    def first_hit(self, start: tuple[float, float], end: tuple[float, float], min_height: float) -> float:
+        """Fraction along start->end of the first solid that rises above ``min_height``
+        (1.0 when nothing is hit). Rocks lower than ``min_height`` are passed over."""
+        c = self.counters
+        c.segment_queries += 1
+        hit = self.space.segment_query_first(start, end, 0.0, self._f_tall)
+        alpha = hit.alpha if hit is not None else 1.0
+        if self.rock_shapes and min_height < self.max_rock_height:
+            if min_height < self.min_rock_height:
+                c.segment_queries += 1
+                rh = self.space.segment_query_first(start, end, 0.0, self._f_rock)
+                if rh is not None and rh.alpha < alpha:
+                    alpha = rh.alpha
+            else:
+                c.segment_queries += 1
+                for rh in self.space.segment_query(start, end, 0.0, self._f_rock):
+                    if rh.alpha < alpha and self.heights[rh.shape] > min_height:
+                        alpha = rh.alpha
+        return alpha
+
+    def lidar(self, x: float, y: float, heading: float, angles_rad: tuple[float, ...], max_range: float,
+              height: float, out: list[float] | None = None) -> list[float]:
+        """Horizontal beams at ``height``: normalised distance per beam (1.0 = nothing within range)."""
+        res = out if out is not None else []
+        res.clear()
+        for a in angles_rad:
+            t = heading + a
+            res.append(self.first_hit((x, y), (x + max_range * math.cos(t), y + max_range * math.sin(t)), height))
+        return res
+
+    def down_beam(self, x: float, y: float, altitude: float, azimuth: float, tilt: float,
+                  max_range: float) -> tuple[float, bool]:
+        """One beam tilted ``tilt`` rad below the horizontal from altitude ``altitude``.
+        Returns (3-D distance / max_range clipped to 1, hit the victim?)."""
+        tan_t = math.tan(tilt)
+        planar_max = max_range * math.cos(tilt)
+        ground = altitude / tan_t if altitude > 0 else 0.0
+        s_end = min(planar_max, ground)
+        if s_end <= 1e-9:
+            return (0.0, False)
+        ex, ey = x + s_end * math.cos(azimuth), y + s_end * math.sin(azimuth)
+        # walls/pillars (and rocks) block when the beam is below their top at the entry point
+        s_hit = s_end
+        self.counters.segment_queries += 1
+        hit = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_tall)
+        if hit is not None:
+            s_hit = hit.alpha * s_end
+        if self.rock_shapes:
+            self.counters.segment_queries += 1
+            for rh in self.space.segment_query((x, y), (ex, ey), 0.0, self._f_rock):
+                s = rh.alpha * s_end
+                if s < s_hit and altitude - s * tan_t <= self.heights[rh.shape]:
+                    s_hit = s
+        victim = False
+        self.counters.segment_queries += 1
+        vh = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_victim)
+        if vh is not None:
+            s_in = vh.alpha * s_end
+            hv = self.layout.victim_height
+            s_v = s_in if altitude - s_in * tan_t <= hv else (altitude - hv) / tan_t
+            vx, vy = self.victim_xy
+            px, py = x + s_v * math.cos(azimuth), y + s_v * math.sin(azimuth)
+            inside = (px - vx) ** 2 + (py - vy) ** 2 <= self.layout.victim_radius ** 2 + 1e-9
+            if (s_v == s_in or inside) and s_v < s_hit:
+                s_hit, victim = s_v, True
+        dist3 = s_hit / math.cos(tilt)
+        return (min(dist3 / max_range, 1.0), victim)
+
+    def body_collides(self, a: tuple[float, float], b: tuple[float, float], radius: float,
+                      altitude: float) -> bool:
+        """Does a body of ``radius`` moving a->b touch a solid taller than ``altitude``?
+        A swept segment query: no tunnelling through thin walls at any speed."""
+        c = self.counters
+        c.segment_queries += 1
+        if self.space.segment_query_first(a, b, radius, self._f_tall) is not None:
+            return True
+        if self.rock_shapes and altitude < self.max_rock_height:
+            c.segment_queries += 1
+            for rh in self.space.segment_query(a, b, radius, self._f_rock):
+                if self.heights[rh.shape] > altitude:
+                    return True
+        return False
+
+    def inside(self, x: float, y: float) -> bool:
+        """Point in the free-space outline (used to validate start poses and by tests)."""
+        pts = self.layout.outline()
+        inside = False
+        j = len(pts) - 1
+        for i in range(len(pts)):
+            xi, yi = pts[i]
+            xj, yj = pts[j]
+            if (yi > y) != (yj > y) and x < (xj - xi) * (y - yi) / (yj - yi) + xi:
+                inside = not inside
+            j = i
+        return inside

@@ -1,0 +1,198 @@
+"""Zenoh sessions and QoS for MineSAR (the only module of minesar.wire importing zenoh).
+
+Fork safety: a Zenoh session owns runtime threads and sockets and does not survive
+``fork``. Open sessions only in processes started with the ``spawn`` context
+(`spawn_context()`), never in a parent that later forks workers, and never use a
+session inherited through fork.
+
+Payloads: a sample's payload (and a reply's ``ok.payload``) is ``zenoh.ZBytes``:
+call ``.to_bytes()`` (or use `payload_bytes`) before handing it to a decoder.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from dataclasses import dataclass, field
+from typing import Any, Iterable
+
+import zenoh
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass
+class ZenohConfig:
+    """What a MineSAR process needs from Zenoh.
+
+    The learner listens (``listen=["tcp/127.0.0.1:7447"]``); actors connect
+    (``connect=["tcp/HOST:7447"]``). With ``listen`` empty the session listens nowhere
+    (zenoh's peer default would be ``tcp/[::]:0``, every interface).
+
+    Authentication (zenoh usrpwd): a listener sets ``auth_dictionary_file`` (lines of
+    ``user:password`` it accepts); a connecting node gives its own credentials as
+    ``user``/``password`` or as ``auth_credentials_file`` (one ``user:password`` line,
+    read when the session opens, so the password stays off command lines and out of
+    config dumps). TLS: endpoints ``tls/HOST:PORT``; ``tls_root_ca`` verifies the other
+    side; ``tls_cert``/``tls_key`` are this node's certificate and key (used to listen,
+    and to connect when ``mtls``); ``mtls`` makes a listener require client certificates.
+    ``overrides`` are raw ``insert_json5`` pairs (key -> JSON value) applied last.
+    """
+
+    mode: str = "peer"
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False
+    gossip: bool | None = False          # None: zenoh's default
+    auth_dictionary_file: str | None = None
+    auth_credentials_file: str | None = None
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    mtls: bool = False
+    connect_timeout_ms: int | None = None       # zenoh "connect/timeout_ms" (-1: forever)
+    connect_exit_on_failure: bool | None = None  # zenoh "connect/exit_on_failure"
+    lease_ms: int | None = None                 # zenoh "transport/link/tx/lease"
+    shared_memory: bool | None = None           # zenoh "transport/shared_memory/enabled"
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def settings(self) -> dict[str, Any]:
+        """The ``insert_json5`` key/value pairs this config stands for (password included)."""
+        if self.mode not in MODES:
+            raise ValueError(f"zenoh mode {self.mode!r} not in {MODES}")
+        s: dict[str, Any] = {
+            "mode": self.mode,
+            "listen/endpoints": list(self.listen),
+            "connect/endpoints": list(self.connect),
+            "scouting/multicast/enabled": bool(self.multicast_scouting),
+        }
+        if self.gossip is not None:
+            s["scouting/gossip/enabled"] = bool(self.gossip)
+        user, password = self.user, self.password
+        if self.auth_credentials_file:
+            user, password = read_credentials(self.auth_credentials_file)
+        if (user is None) != (password is None):
+            raise ValueError("zenoh usrpwd auth needs both user and password")
+        if user is not None:
+            s["transport/auth/usrpwd/user"] = user
+            s["transport/auth/usrpwd/password"] = password
+        if self.auth_dictionary_file:
+            _need_file(self.auth_dictionary_file, "auth_dictionary_file")
+            s["transport/auth/usrpwd/dictionary_file"] = self.auth_dictionary_file
+        tls = "transport/link/tls/"
+        if self.tls_root_ca:
+            s[tls + "root_ca_certificate"] = _need_file(self.tls_root_ca, "tls_root_ca")
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("TLS needs both tls_cert and tls_key")
+        if self.tls_cert:
+            _need_file(self.tls_cert, "tls_cert")
+            _need_file(self.tls_key, "tls_key")  # type: ignore[arg-type]
+            s[tls + "listen_certificate"] = self.tls_cert
+            s[tls + "listen_private_key"] = self.tls_key
+            if self.mtls:
+                s[tls + "connect_certificate"] = self.tls_cert
+                s[tls + "connect_private_key"] = self.tls_key
+        if self.mtls:
+            if not (self.tls_root_ca and self.tls_cert):
+                raise ValueError("mTLS needs tls_root_ca, tls_cert and tls_key")
+            s[tls + "enable_mtls"] = True
+        if self.connect_timeout_ms is not None:
+            s["connect/timeout_ms"] = int(self.connect_timeout_ms)
+        if self.connect_exit_on_failure is not None:
+            s["connect/exit_on_failure"] = bool(self.connect_exit_on_failure)
+        if self.lease_ms is not None:
+            s["transport/link/tx/lease"] = int(self.lease_ms)
+        if self.shared_memory is not None:
+            s["transport/shared_memory/enabled"] = bool(self.shared_memory)
+        s.update(self.overrides)
+        return s
+
+
+def _need_file(path: str, what: str) -> str:
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{what}: no file {path!r}")
+    return path
+
+
+def read_credentials(path: str) -> tuple[str, str]:
+    """Read ``user:password`` from the first non-empty, non-comment line of ``path``."""
+    with open(_need_file(path, "auth_credentials_file"), encoding="utf-8") as f:
+        for line in f:
+            line = line.strip()
+            if line and not line.startswith("#"):
+                user, sep, password = line.partition(":")
+                if not sep or not user or not password:
+                    break
+                return user, password
+    raise ValueError(f"{path}: want a line 'user:password'")
+
+
+def build_config(cfg: ZenohConfig) -> zenoh.Config:
+    """A ``zenoh.Config`` built from the defaults plus ``cfg.settings()``."""
+    zc = zenoh.Config()
+    for key, value in cfg.settings().items():
+        zc.insert_json5(key, json.dumps(value))
+    return zc
+
+
+def open_session(cfg: ZenohConfig) -> zenoh.Session:
+    """Open a session (only in a ``spawn``-started process; see the module doc)."""
+    return zenoh.open(build_config(cfg))
+
+
+def spawn_context() -> multiprocessing.context.SpawnContext:
+    """The multiprocessing context every process that opens a session must come from."""
+    return multiprocessing.get_context("spawn")
+
+
+def declare_publisher(session: zenoh.Session, key: str, reliable: bool = True, *,
+                      express: bool = False, priority: zenoh.Priority | None = None) -> zenoh.Publisher:
+    """A publisher with explicit QoS.
+
+    ``reliable=True`` (trajectories, weights): ``CongestionControl.BLOCK`` and
+    ``Reliability.RELIABLE`` (zenoh-python's DEFAULT is DROP, which loses large
+    fragmented messages under load). ``reliable=False`` (stats): DROP + BEST_EFFORT.
+    """
+    if reliable:
+        cc, rel = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+    else:
+        cc, rel = zenoh.CongestionControl.DROP, zenoh.Reliability.BEST_EFFORT
+    kw: dict[str, Any] = {"congestion_control": cc, "reliability": rel, "express": express}
+    if priority is not None:
+        kw["priority"] = priority
+    return session.declare_publisher(key, **kw)
+
+
+def payload_bytes(sample_or_zbytes: Any) -> bytes:
+    """``bytes`` of a ``Sample``'s payload, a ``Reply``'s ok payload, or a ``ZBytes``."""
+    obj = sample_or_zbytes
+    if isinstance(obj, zenoh.Reply):
+        if obj.ok is None:
+            raise ValueError("zenoh reply is an error")
+        obj = obj.ok
+    if isinstance(obj, zenoh.Sample):
+        obj = obj.payload
+    if isinstance(obj, zenoh.ZBytes):
+        return obj.to_bytes()
+    if isinstance(obj, (bytes, bytearray, memoryview)):
+        return bytes(obj)
+    raise TypeError(f"no payload in {type(obj).__name__}")
+
+
+def reply_bytes(query: zenoh.Query, key: str, data: bytes) -> None:
+    """Answer a query (e.g. for the latest weights) with BLOCK congestion control."""
+    query.reply(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def get_latest(session: zenoh.Session, key: str, timeout: float = 5.0) -> bytes | None:
+    """Query ``key`` (e.g. ``weights_key(run_id)``) and return the first ok reply's bytes,
+    or ``None`` when nothing answers within ``timeout`` seconds."""
+    replies: Iterable[zenoh.Reply] = session.get(
+        key, timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK,
+        target=zenoh.QueryTarget.BEST_MATCHING)
+    for reply in replies:
+        if reply.ok is not None:
+            return reply.ok.payload.to_bytes()
+    return None
