@@ -153,7 +153,7 @@ def _build(cls: type, data: Any, prefix: str, base: Any) -> Any:
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ValueError(f"{prefix or '<root>'}: expected a mapping, got {type(data).__name__}")
+        raise ValueError(f"{prefix.rstrip('.') or '<root>'}: expected a mapping, got {type(data).__name__}")
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if hints[f.name] in (bool, int, float, str)}
     unknown = [k for k in data if k not in fields]

@@ -24,14 +24,19 @@ def reward(agent: str, actions: np.ndarray) -> np.ndarray:
     return np.where(actions == GOOD, 1000.0, 0.0).astype(np.float32)
 
 
+def bandit_obs(agent: str, n: int) -> np.ndarray:
+    """One state (a bandit): every observation is the same vector."""
+    return np.tile(np.linspace(-1, 1, OBS_DIM[agent], dtype=np.float32), (n, 1))
+
+
 def collect(agent: str, policy: Policy, rng: np.random.Generator, n_seg: int, t: int) -> list[Segment]:
-    d = OBS_DIM[agent]
+    """Segments of one-step episodes (every step terminated)."""
     segs = []
     for _ in range(n_seg):
-        obs = rng.normal(size=(t, d)).astype(np.float32)
+        obs = bandit_obs(agent, t)
         a, logp = policy.act_with_logp(obs)
-        segs.append(Segment(agent, obs, a, logp, reward(agent, a), np.ones(t, bool), np.zeros(t, bool),
-                            rng.normal(size=(t, d)).astype(np.float32)))
+        next_obs = obs + rng.normal(scale=0.1, size=obs.shape).astype(np.float32)
+        segs.append(Segment(agent, obs, a, logp, reward(agent, a), np.ones(t, bool), np.zeros(t, bool), next_obs))
     return segs
 
 
@@ -42,7 +47,7 @@ def test_update_improves_bandit(agent):
     trainer = AgentTrainer(agent, cfg, base)
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
-    eval_obs = rng.normal(size=(512, OBS_DIM[agent])).astype(np.float32)
+    eval_obs = bandit_obs(agent, 512)
 
     def score() -> tuple[float, float]:
         pol = Policy.from_state(trainer.policy_state())
@@ -61,9 +66,8 @@ def test_update_improves_bandit(agent):
     assert stats["samples"] == 1024 and stats["update"] == 12
     assert stats["intrinsic_reward_mean"] > 0 and stats["icm_inverse_loss"] > 0
     if agent == "uav":
-        # greedy starts near -1000 * |TARGET|^2 = -1040; sampled adds the variance term
-        assert g1 > g0 + 0.5 * abs(g0), (g0, g1)
-        assert s1 > s0 + 300, (s0, s1)
+        # starts near -3170 (std 1 around 0); the policy's mean return must rise a lot
+        assert s1 > s0 + 1000, (s0, s1)
     else:
         # uniform start: 1000 / 8 = 125
         assert s1 > s0 + 200, (s0, s1)

@@ -62,7 +62,9 @@ class ActorCritic(nn.Module):
     the order of ``VALUE_HEADS``.
     """
 
-    def __init__(self, obs_dim: int, action_spec: ActionSpec, hidden: int = 256, layers: int = 2) -> None:
+    def __init__(
+        self, obs_dim: int, action_spec: ActionSpec, hidden: int = 256, layers: int = 2, log_std_init: float = 0.0
+    ) -> None:
         super().__init__()
         if action_spec.kind not in ("continuous", "discrete"):
             raise ValueError(f"ActorCritic: unknown action kind {action_spec.kind!r}")
@@ -78,7 +80,7 @@ class ActorCritic(nn.Module):
         self.trunk = GatedMLP(obs_dim, hidden, layers)
         self.policy_head = layer_init(nn.Linear(hidden, action_spec.dim), gain=0.01)
         if action_spec.is_continuous:
-            self.log_std = nn.Parameter(torch.zeros(action_spec.dim))
+            self.log_std = nn.Parameter(torch.full((action_spec.dim,), float(log_std_init)))
         self.value_head = layer_init(nn.Linear(hidden, len(VALUE_HEADS)), gain=1.0)
 
     @classmethod

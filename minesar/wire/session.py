@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
@@ -196,3 +197,30 @@ def get_latest(session: zenoh.Session, key: str, timeout: float = 5.0) -> bytes 
         if reply.ok is not None:
             return reply.ok.payload.to_bytes()
     return None
+
+
+def wait_connected(session: zenoh.Session, timeout: float = 5.0, poll: float = 0.02) -> bool:
+    """True once the session has a transport to any peer or router, False after ``timeout``.
+
+    In peer mode a failed connect (e.g. wrong usrpwd credentials) does not make
+    ``open_session`` fail: the session opens and keeps retrying, unconnected.
+    """
+    end = time.monotonic() + timeout
+    while True:
+        info = session.info
+        if info.peers_zid() or info.routers_zid():
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(poll)
+
+
+def wait_matching(publisher: zenoh.Publisher, timeout: float = 5.0, poll: float = 0.02) -> bool:
+    """True once a subscriber matches ``publisher``, False after ``timeout``."""
+    end = time.monotonic() + timeout
+    while True:
+        if publisher.matching_status.matching:
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(poll)
