@@ -53,6 +53,7 @@ class AgentConfig:
     num_layers: int = _p(2, 1, None)                 # paper: 2
     max_grad_norm: float = _p(0.5, 0.0, None, lo_open=True)
     value_clip: bool = _p(True)                      # clip value change per head to epsilon
+    init_log_std: float = _p(-1.0, -5.0, 2.0)        # continuous policies: initial log std (see paper.yaml)
 
 
 # The paper's UGV column where it differs from the UAV one.

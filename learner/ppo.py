@@ -84,7 +84,8 @@ class AgentTrainer:
         # Initialise from the config's seed, whatever the global torch RNG holds.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.model = ActorCritic(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers).to(self.device)
+            self.model = ActorCritic(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
+                                     log_std_init=agent_cfg.init_log_std).to(self.device)
             self.icm: ICM | None = None
             if agent_cfg.curiosity_enabled:
                 self.icm = ICM(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,

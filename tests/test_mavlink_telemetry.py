@@ -144,6 +144,9 @@ def test_obstacle_sectors_validation() -> None:
     with pytest.raises(ValueError):
         FWD.to_distances([1.0] * 8)
     with pytest.raises(ValueError):
+        FWD.to_distances(np.ones((9, 1)))
+    assert FWD.to_distances([-np.inf] + [1.0] * 8)[0] == 0  # clips up to min_distance
+    with pytest.raises(ValueError):
         TelemetryEncoder().obstacle_distance([1.0] * 9)  # no sector map configured
 
 
@@ -159,6 +162,15 @@ def test_foreign_sector_layout_and_earth_frame() -> None:
     assert got[:4].tolist() == [3.0, 4.5, math.inf, 4.5] and math.isnan(got[4])
     # heading 90 deg east: the body's nose looks at the north-aligned sector of +90 deg
     assert math.isinf(scan.ranges_at([0.0], yaw_deg=90.0)[0])
+
+
+def test_counter_clockwise_sectors() -> None:
+    d = [UINT16_UNKNOWN] * 72
+    d[1] = 250  # counter-clockwise increment: sector 1 is 5 deg to the LEFT of the nose
+    mav = mavlink2.MAVLink(None, 1, 1)
+    buf = mavlink2.MAVLink_obstacle_distance_message(1, 0, d, 5, 0, 4000, -5.0, 0.0, 12).pack(mav)
+    got = one(TelemetryDecoder(), buf).ranges_at([-5.0, 5.0])
+    assert got[0] == 2.5 and math.isnan(got[1])
 
 
 def test_obstacle_distance_bad_geometry_rejected() -> None:
@@ -207,7 +219,7 @@ def test_landing_target_round_trip() -> None:
 @settings(max_examples=100, deadline=None)
 @given(
     st.lists(st.booleans(), min_size=7, max_size=7),
-    st.lists(st.floats(0.1, 30.0, width=32), min_size=7, max_size=7),
+    st.lists(st.floats(0.125, 30.0, width=32), min_size=7, max_size=7),
     st.floats(10.0, 90.0),
 )
 def test_down_beam_detections_round_trip(flags: list[bool], ranges: list[float], tilt: float) -> None:

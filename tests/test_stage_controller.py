@@ -72,3 +72,10 @@ def test_state_round_trip_continues():
     assert other.observe(6, []) and other.stage == 2  # 8.0 reported earlier counts for this window
     with pytest.raises(ValueError):
         sc.observe(-1, [])
+
+
+def test_multi_window_returns_go_to_the_window_open_at_the_call():
+    sc = StageController(window=10, threshold=5.0, count=1)
+    sc.observe(8, [])
+    assert sc.observe(25, [7.0])   # window 1 (steps 0-9) gets the 7.0 and is good
+    assert sc.stage == 2 and sc.counter == 0  # windows 2 and 3 had no episode

@@ -84,7 +84,11 @@ class AttitudeQuaternion:
 
 
 def _sector_index(angle_deg: float, increment_deg: float, offset_deg: float) -> int:
-    """Index of the sector (centred on offset + i*increment) holding ``angle_deg``; -1 outside 0..71."""
+    """Index of the sector (centred on offset + i*increment) holding ``angle_deg``; -1 outside 0..71.
+
+    A negative increment (allowed by the spec) means sectors run counter-clockwise."""
+    if increment_deg < 0:
+        return _sector_index(-angle_deg, -increment_deg, -offset_deg)
     half = 0.5 * increment_deg
     rel = (angle_deg - offset_deg + half) % 360.0 - half  # in [-half, 360 - half)
     i = math.floor(rel / increment_deg + 0.5)
@@ -123,7 +127,7 @@ class ObstacleSectors:
             raise ValueError(f"beam at {self.beam_angles_deg[idx.index(-1)]} deg is outside the 72 sectors")
         if len(set(idx)) != len(idx):
             raise ValueError("two beams fall in one sector; use a smaller increment_deg")
-        object.__setattr__(self, "_idx", np.array(idx, dtype=np.intp))
+        object.__setattr__(self, "_sectors", tuple(idx))
 
     @property
     def min_distance_cm(self) -> int:
@@ -136,31 +140,34 @@ class ObstacleSectors:
     @property
     def sector_indices(self) -> np.ndarray:
         """Sector index of each beam, in beam order."""
-        return self._idx.copy()  # type: ignore[attr-defined]
+        return np.array(self._sectors, dtype=np.intp)  # type: ignore[attr-defined]
 
-    def to_distances(self, ranges_m: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Beam ranges (m) -> 72 uint16 sectors (cm).
+    def to_distances(self, ranges_m: Sequence[float] | np.ndarray) -> list[int]:
+        """Beam ranges (m) -> the 72 uint16 sector values (cm) of OBSTACLE_DISTANCE.distances.
 
         Rounded to the nearest cm and clipped up to min_distance; a range >= max_distance (or
         +inf) means nothing seen and becomes max_distance + 1; NaN becomes unknown (65535),
         as do sectors without a beam.
         """
-        r = np.asarray(ranges_m, dtype=np.float64)
-        if r.shape != (len(self.beam_angles_deg),):
-            raise ValueError(f"ranges_m must have shape ({len(self.beam_angles_deg)},), got {r.shape}")
-        lo, hi = self.min_distance_cm, self.max_distance_cm
-        cm = np.rint(np.nan_to_num(r, nan=0.0, posinf=1e9, neginf=0.0) * 100.0)
-        cm = np.clip(cm, lo, hi + 1)
-        cm[r >= self.max_distance_m] = hi + 1
-        cm[np.isnan(r)] = UINT16_UNKNOWN
-        out = np.full(OBSTACLE_SECTORS, UINT16_UNKNOWN, dtype=np.uint16)
-        out[self._idx] = cm.astype(np.uint16)  # type: ignore[attr-defined]
+        if isinstance(ranges_m, np.ndarray) and ranges_m.ndim != 1:
+            raise ValueError(f"ranges_m must be 1-D, got shape {ranges_m.shape}")
+        r = ranges_m.tolist() if isinstance(ranges_m, np.ndarray) else list(ranges_m)
+        if len(r) != len(self.beam_angles_deg):
+            raise ValueError(f"ranges_m must have {len(self.beam_angles_deg)} values, got {len(r)}")
+        lo, hi, max_m = self.min_distance_cm, self.max_distance_cm, self.max_distance_m
+        out = [UINT16_UNKNOWN] * OBSTACLE_SECTORS
+        for i, v in zip(self._sectors, r):  # type: ignore[attr-defined]
+            v = float(v)
+            if v != v:  # NaN: no reading
+                continue
+            c = v * 100.0
+            out[i] = hi + 1 if v >= max_m else (lo if c <= lo else min(hi, int(round(c))))
         return out
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObstacleScan:
-    """A received OBSTACLE_DISTANCE, kept in wire units so any beam layout can read it."""
+    """A received OBSTACLE_DISTANCE, kept in wire units so any beam layout can read it.
+
+    (Compared by identity: it holds an array.)"""
 
     distances_cm: np.ndarray  # uint16, shape (72,)
     increment_deg: float  # increment_f if non-zero, else the uint8 increment
@@ -340,7 +347,7 @@ class TelemetryEncoder:
         m = _Obstacle(
             int(time_usec),
             sensor_type,
-            s.to_distances(ranges_m).tolist(),
+            s.to_distances(ranges_m),
             max(1, min(255, int(round(inc)))),  # uint8 field for old readers; increment_f wins
             s.min_distance_cm,
             s.max_distance_cm,
@@ -368,9 +375,10 @@ class TelemetryDecoder:
 
     Frames that fail framing/CRC/signing are counted in ``rejected`` (reasons as in
     ``CommandDecoder``), as are our messages with non-finite values (``nonfinite``), an
-    OBSTACLE_DISTANCE with no usable geometry (``bad_obstacle_geometry``) and frames from
-    another system when ``source_system`` is set (``wrong_source``). Other valid messages a
-    vehicle streams (HEARTBEAT, ...) are normal and counted by type name in ``ignored``.
+    OBSTACLE_DISTANCE with no usable geometry (zero or non-finite increment/offset, or
+    max_distance <= min_distance: ``bad_obstacle_geometry``) and, when ``source_system`` is
+    set, frames from another system (``wrong_source``). Other valid messages a vehicle streams
+    (HEARTBEAT, ...) are normal and counted by type name in ``ignored``.
     """
 
     def __init__(self, signing_key: bytes | None = None, source_system: int | None = None) -> None:
@@ -397,16 +405,13 @@ class TelemetryDecoder:
                     item = AttitudeQuaternion(m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed, m.time_boot_ms)
             elif tm is _Obstacle:
                 inc = m.increment_f if m.increment_f != 0 else float(m.increment)
-                if not _finite(inc, m.angle_offset):
-                    pass
-                elif inc <= 0 or m.max_distance <= m.min_distance:
+                if not (_finite(inc, m.angle_offset) and inc != 0 and m.max_distance > m.min_distance):
                     rejected["bad_obstacle_geometry"] += 1
                     continue
-                else:
-                    item = ObstacleScan(
-                        np.array(m.distances, dtype=np.uint16), float(inc), float(m.angle_offset),
-                        int(m.min_distance), int(m.max_distance), int(m.frame), int(m.time_usec),
-                    )
+                item = ObstacleScan(
+                    np.array(m.distances, dtype=np.uint16), float(inc), float(m.angle_offset),
+                    int(m.min_distance), int(m.max_distance), int(m.frame), int(m.time_usec),
+                )
             elif tm is _Landing:
                 if _finite(m.angle_x, m.angle_y, m.distance):
                     item = LandingTarget(m.angle_x, m.angle_y, m.distance, int(m.target_num), int(m.time_usec))

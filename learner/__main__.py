@@ -1,0 +1,109 @@
+"""The MineSAR learner.
+
+In-process training on this machine (envs in worker processes):
+    python -m learner --local --envs 16 --config configs/paper.yaml --layout original \
+        --run-id NAME --max-steps N [--resume] [--single-stage] [--no-curiosity]
+
+The distributed learner service (actors attach over Zenoh):
+    python -m learner --config configs/paper.yaml --run-id NAME --listen tcp/127.0.0.1:7447 [--resume]
+
+A run writes runs/NAME/: config.yaml, metrics.jsonl (one JSON object per update),
+checkpoints/ (latest.pt + numbered), policies/ (uav.pt, ugv.pt). Ctrl-C or SIGTERM
+writes a final checkpoint; --resume continues from it.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import os
+import sys
+from pathlib import Path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m learner", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default="configs/paper.yaml", help="trainer config YAML (default: %(default)s)")
+    ap.add_argument("--run-id", default=None, help="run name; output goes to RUNS_DIR/RUN_ID (default: a timestamp)")
+    ap.add_argument("--runs-dir", default="runs", help="parent folder of runs (default: %(default)s)")
+    ap.add_argument("--resume", action="store_true", help="continue the run from runs/RUN_ID/checkpoints/latest.pt")
+    ap.add_argument("--max-steps", type=int, default=None, help="stop after this many env steps (overrides the config)")
+    ap.add_argument("--max-minutes", type=float, default=None, help="stop after this much wall clock")
+    ap.add_argument("--single-stage", action="store_true", help="train both agents from the start (the paper's baseline)")
+    ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
+    ap.add_argument("--seed", type=int, default=None, help="override the config seed")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    g = ap.add_argument_group("in-process training")
+    g.add_argument("--local", action="store_true", help="run envs in worker processes on this machine")
+    g.add_argument("--envs", type=int, default=16, help="total envs (default: %(default)s)")
+    g.add_argument("--workers", type=int, default=2, help="worker processes (default: %(default)s)")
+    g.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    s = ap.add_argument_group("learner service (Zenoh)")
+    s.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to listen on (default: %(default)s)")
+    s.add_argument("--auth", default=None, help="YAML with user/password (or a dictionary file) that actors must present")
+    s.add_argument("--tls", default=None, help="YAML with root_ca, cert, key and optional mtls: true")
+    s.add_argument("--max-lag", type=int, default=None, help="override max_policy_lag")
+    return ap
+
+
+def load_run_config(args: argparse.Namespace):
+    from learner.config import load_config
+    cfg = load_config(args.config)
+    if args.resume and args.run_id:
+        used = Path(args.runs_dir) / args.run_id / "config.yaml"
+        if used.is_file():
+            cfg = load_config(used)  # a resumed run keeps the config it started with
+    if args.max_steps is not None:
+        if args.max_steps < 1:
+            raise ValueError(f"--max-steps: must be >= 1, got {args.max_steps}")
+        cfg = dataclasses.replace(cfg, max_steps=args.max_steps)
+    if args.seed is not None:
+        cfg = dataclasses.replace(cfg, seed=args.seed)
+    if args.max_lag is not None:
+        cfg = dataclasses.replace(cfg, max_policy_lag=args.max_lag)
+    if args.single_stage:
+        cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, single_stage=True))
+    if args.no_curiosity:
+        cfg = dataclasses.replace(cfg, agents={a: dataclasses.replace(c, curiosity_enabled=False)
+                                               for a, c in cfg.agents.items()})
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    import time
+    run_id = args.run_id or time.strftime("run-%Y%m%d-%H%M%S")
+    try:
+        cfg = load_run_config(args)
+        if args.local:
+            from minesar.sim import load_layout
+            load_layout(args.layout)  # refuse a bad layout before any process starts
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    import torch
+    torch.set_num_threads(1)
+    run_dir = os.path.join(args.runs_dir, run_id)
+    try:
+        if args.local:
+            from learner.local import LocalTrainer
+            trainer = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
+                                   quiet=args.quiet)
+            max_wall = args.max_minutes * 60 if args.max_minutes else None
+            trainer.run(max_wall_s=max_wall)
+        else:
+            from learner.service import LearnerService, ServiceOptions
+            svc = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,
+                                                              run_id=run_id, quiet=args.quiet), resume=args.resume)
+            svc.run(max_wall_s=args.max_minutes * 60 if args.max_minutes else None)
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"run {run_id}: checkpoints in {run_dir}/checkpoints, metrics in {run_dir}/metrics.jsonl")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

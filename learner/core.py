@@ -1,0 +1,242 @@
+"""The learner's state machine, independent of how experience arrives.
+
+`LearnerCore` ingests segments (and the episodes they finished), decides when to
+update, runs the PPO2-ICM update of every agent that trains in the current stage,
+drives the stage controller, writes metrics.jsonl and checkpoints, and hands out
+weights. The in-process driver (multiprocessing queues) and the Zenoh learner service
+are thin transports around it, so both train identically.
+
+Counting: ``env_steps`` counts env steps of the lead agent: UAV samples in stage 1,
+UGV samples in stage 2 (the UGV acts on every stage-2 step until the episode ends,
+while the UAV may stop early at the victim). The stage controller counts UAV steps.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+import torch
+
+from learner.checkpoint import CheckpointManager, make_checkpoint, restore_checkpoint
+from learner.config import TrainerConfig, save_config
+from learner.ppo import AgentTrainer
+from learner.stage import StageController
+from minesar.nn.policy import save_policy
+from minesar.rollout import EpisodeStat, Segment
+from minesar.sim.spec import AGENTS
+
+log = logging.getLogger("minesar.learner")
+
+
+@dataclass
+class _AgentWindow:
+    """Episode outcomes since the last update (for metrics)."""
+
+    returns: list[float] = field(default_factory=list)
+    arrived: int = 0
+    collided: int = 0
+    timeout: int = 0
+    success: int = 0
+
+    def add(self, e: EpisodeStat) -> None:
+        self.returns.append(e.ret)
+        self.arrived += e.arrived
+        self.collided += e.collided
+        self.timeout += e.timeout
+        self.success += e.success
+
+    def summary(self) -> dict[str, float]:
+        n = len(self.returns)
+        return {
+            "episodes": n,
+            "mean_return": float(np.mean(self.returns)) if n else float("nan"),
+            "arrival_rate": self.arrived / n if n else float("nan"),
+            "collision_rate": self.collided / n if n else float("nan"),
+            "timeout_rate": self.timeout / n if n else float("nan"),
+            "success_rate": self.success / n if n else float("nan"),
+        }
+
+
+class LearnerCore:
+    def __init__(self, config: TrainerConfig, run_dir: str | Path, resume: bool = False,
+                 meta: Mapping[str, Any] | None = None) -> None:
+        self.cfg = config
+        self.run_dir = Path(run_dir)
+        self.meta = dict(meta or {})
+        torch.manual_seed(config.seed)
+        np.random.seed(config.seed)
+        self.trainers = {a: AgentTrainer(a, config.agents[a], config) for a in AGENTS}
+        s = config.stage
+        self.stage_ctl = StageController(s.window, s.threshold, s.count, s.single_stage)
+        self.ckpt = CheckpointManager(self.run_dir / "checkpoints", config.checkpoint_every, config.keep_checkpoints)
+        self.counters: dict[str, Any] = {"env_steps": 0, "uav_steps": 0, "ugv_steps": 0, "version": 0,
+                                         "updates": 0, "wall_s": 0.0, "episodes": 0}
+        if resume:
+            ck = self.ckpt.load_latest()
+            if ck is None:
+                raise FileNotFoundError(f"--resume: no checkpoint at {self.ckpt.latest_path}")
+            self.counters.update(restore_checkpoint(ck, self.trainers, self.stage_ctl))
+            log.info("resumed %s at update %d, env step %d, stage %d (counter %d)", self.run_dir,
+                     self.counters["updates"], self.counters["env_steps"], self.stage_ctl.stage, self.stage_ctl.counter)
+        elif (self.run_dir / "checkpoints" / "latest.pt").exists():
+            raise FileExistsError(f"run {self.run_dir} already has checkpoints: pass --resume or pick a new --run-id")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        save_config(config, self.run_dir / "config.yaml")
+        self.metrics_path = self.run_dir / "metrics.jsonl"
+        self._t0 = time.monotonic() - float(self.counters["wall_s"])
+        self._last_update_t = time.monotonic()
+        self._last_update_steps = self.counters["env_steps"]
+        self.buffers: dict[str, list[Segment]] = {a: [] for a in AGENTS}
+        self.buffered: dict[str, int] = {a: 0 for a in AGENTS}
+        self.windows: dict[str, _AgentWindow] = {a: _AgentWindow() for a in AGENTS}
+        self.ingest = {"samples": 0, "dropped_stale": 0, "dropped_stage": 0, "bytes": 0}
+        self.lags: list[int] = []
+        self.per_actor: dict[str, int] = defaultdict(int)
+        self._pending_uav_returns: list[float] = []
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def stage(self) -> int:
+        return self.stage_ctl.stage
+
+    @property
+    def version(self) -> int:
+        return int(self.counters["version"])
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.counters["env_steps"])
+
+    def training_agents(self) -> tuple[str, ...]:
+        return AGENTS if self.stage == 2 else ("uav",)
+
+    def done(self) -> bool:
+        return self.env_steps >= self.cfg.max_steps
+
+    # ------------------------------------------------------------------ ingest
+    def add_episodes(self, episodes: Iterable[EpisodeStat]) -> None:
+        """Finished episodes: metrics, and the UAV's returns feed Algorithm 1."""
+        uav_returns = []
+        for e in episodes:
+            self.windows[e.agent].add(e)
+            self.counters["episodes"] += 1
+            if e.agent == "uav":
+                uav_returns.append(e.ret)
+        if uav_returns:
+            self._pending_uav_returns.extend(uav_returns)
+
+    def add_segment(self, seg: Segment, actor_id: str = "local", nbytes: int = 0) -> bool:
+        """Keep a segment for the next update; False when it is dropped (too stale, wrong stage)."""
+        lag = self.version - seg.policy_version
+        if lag > self.cfg.max_policy_lag:
+            self.ingest["dropped_stale"] += len(seg)
+            return False
+        if seg.stage != self.stage or seg.agent not in self.training_agents():
+            self.ingest["dropped_stage"] += len(seg)
+            return False
+        self.lags.append(lag)
+        n = len(seg)
+        self.buffers[seg.agent].append(seg)
+        self.buffered[seg.agent] += n
+        self.ingest["samples"] += n
+        self.ingest["bytes"] += nbytes
+        self.per_actor[actor_id] += n
+        self.counters[f"{seg.agent}_steps"] += n
+        lead = "uav" if self.stage == 1 else "ugv"
+        if seg.agent == lead:
+            self.counters["env_steps"] += n
+        if seg.agent == "uav" and self.stage == 1:
+            before = self.stage
+            self.stage_ctl.observe(n, self._pending_uav_returns)
+            self._pending_uav_returns = []
+            if self.stage != before:
+                log.info("stage 2 begins at env step %d", self.env_steps)
+        return True
+
+    def ready(self) -> bool:
+        return all(self.buffered[a] >= self.cfg.agents[a].buffer_size for a in self.training_agents())
+
+    # ------------------------------------------------------------------ update
+    def update(self) -> dict[str, Any]:
+        """Update every training agent on its buffer, bump the version, log and checkpoint."""
+        stage_before = self.stage
+        m: dict[str, Any] = {}
+        t0 = time.monotonic()
+        for a in self.training_agents():
+            if not self.buffers[a]:
+                continue
+            stats = self.trainers[a].update(self.buffers[a], self.env_steps)
+            for k, v in stats.items():
+                m[f"{a}/{k}"] = v
+            self.buffers[a], self.buffered[a] = [], 0
+        # samples of an agent that does not train (e.g. UGV in stage 1) are never kept
+        update_s = time.monotonic() - t0
+        self.counters["version"] += 1
+        self.counters["updates"] += 1
+        now = time.monotonic()
+        self.counters["wall_s"] = now - self._t0
+        dt = max(1e-9, now - self._last_update_t)
+        m.update({
+            "update": self.counters["updates"], "version": self.version, "env_steps": self.env_steps,
+            "uav_steps": self.counters["uav_steps"], "ugv_steps": self.counters["ugv_steps"],
+            "wall_s": round(self.counters["wall_s"], 3), "stage": self.stage, "stage_at_update": stage_before,
+            "stage_counter": self.stage_ctl.counter, "samples_per_s": (self.env_steps - self._last_update_steps) / dt,
+            "update_s": update_s,
+            "samples_ingested": self.ingest["samples"], "samples_dropped_stale": self.ingest["dropped_stale"],
+            "samples_dropped_stage": self.ingest["dropped_stage"],
+            "ingest_mb_per_s": self.ingest["bytes"] / dt / 1e6,
+            "policy_lag_min": min(self.lags) if self.lags else 0, "policy_lag_max": max(self.lags) if self.lags else 0,
+            "policy_lag_mean": float(np.mean(self.lags)) if self.lags else 0.0,
+            "per_actor_samples": dict(self.per_actor),
+        })
+        m.update(self.meta)
+        for a in AGENTS:
+            for k, v in self.windows[a].summary().items():
+                m[f"{a}/{k}"] = v
+            self.windows[a] = _AgentWindow()
+        self.ingest = {"samples": 0, "dropped_stale": 0, "dropped_stage": 0, "bytes": 0}
+        self.lags = []
+        self.per_actor = defaultdict(int)
+        self._last_update_t = now
+        self._last_update_steps = self.env_steps
+        with open(self.metrics_path, "a") as f:
+            f.write(json.dumps(_jsonable(m)) + "\n")
+        self.save_checkpoint()
+        return m
+
+    # ------------------------------------------------------------------ weights & checkpoints
+    def policy_states(self) -> dict[str, dict[str, Any]]:
+        return {a: self.trainers[a].policy_state(self.stage) for a in AGENTS}
+
+    def save_checkpoint(self) -> Path:
+        self.counters["wall_s"] = time.monotonic() - self._t0
+        ck = make_checkpoint(self.trainers, self.stage_ctl, self.counters, self.cfg)
+        # policies in the format minesar.nn reads, so evaluation/export need no learner code
+        ck["policies"] = self.policy_states()
+        ck["meta"] = dict(self.meta)
+        path = self.ckpt.save(ck, int(self.counters["updates"]))
+        pol_dir = self.run_dir / "policies"
+        for a in AGENTS:
+            t = self.trainers[a]
+            save_policy(pol_dir / f"{a}.pt", a, t.model, t.normalizer, policy_version=self.version,
+                        stage=self.stage, run=str(self.run_dir.name), env_steps=self.env_steps)
+        return path
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x

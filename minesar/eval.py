@@ -1,0 +1,181 @@
+"""Evaluate trained policies: deterministic episodes in parallel, success with a 95% interval.
+
+    python -m minesar.eval --checkpoint runs/NAME/checkpoints/latest.pt --layout original \
+        --episodes 1000 --workers 2 --seed 0 [--json OUT]
+
+--checkpoint takes a learner checkpoint (.pt), a run folder (its latest checkpoint) or a
+folder with uav.pt/ugv.pt policy files. Success is the paper's Table III measure: the UGV
+reaches the victim (planar distance < theta_1); for a stage-1 checkpoint, the UAV's arrival.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from minesar.nn.policy import Policy, load_policy
+from minesar.nn.serialize import from_safe, safe_torch_load
+from minesar.sim.spec import AGENTS
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval for k successes in n trials (good near 0 and 1, unlike the normal one)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = k / n
+    d = 1.0 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def load_agents(path: str | Path) -> tuple[dict[str, Policy], int]:
+    """Policies and the stage they were trained to, from a checkpoint, run folder or policy folder."""
+    p = Path(path)
+    if p.is_dir() and (p / "checkpoints" / "latest.pt").is_file():
+        p = p / "checkpoints" / "latest.pt"
+    if p.is_dir():
+        pols = {a: load_policy(p / f"{a}.pt", a) for a in AGENTS if (p / f"{a}.pt").is_file()}
+        if "uav" not in pols:
+            raise FileNotFoundError(f"{p}: no uav.pt policy file")
+        return pols, max(pol.stage for pol in pols.values())
+    if not p.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {p}")
+    try:
+        raw = from_safe(safe_torch_load(p))
+    except Exception as e:
+        raise ValueError(f"{p}: not a readable checkpoint ({e})") from e
+    if not isinstance(raw, dict) or "policies" not in raw:
+        raise ValueError(f"{p}: not a MineSAR learner checkpoint (no 'policies')")
+    pols = {a: Policy.from_state(st, a, source=str(p)) for a, st in raw["policies"].items()}
+    return pols, int(raw["stage"]["stage"]) if isinstance(raw.get("stage"), dict) and "stage" in raw["stage"] else max(
+        pol.stage for pol in pols.values())
+
+
+def run_policy_episode(env, policies: dict[str, Policy], seed: int, options: dict | None = None,
+                       deterministic: bool = True) -> dict[str, Any]:
+    obs, _ = env.reset(seed=seed, options=options)
+    while env.agents:
+        acts = {a: policies[a].act(obs[a], deterministic) for a in env.agents}
+        acts = {a: (v if a == "uav" else int(v)) for a, v in acts.items()}
+        obs, *_ = env.step(acts)
+    return {"success": env.task_success, "returns": dict(env.returns)}
+
+
+def _episodes(args: tuple) -> list[dict[str, Any]]:
+    path, layout, stage, seeds, lockstep = args
+    import torch
+    torch.set_num_threads(1)
+    from minesar.sim import make_env
+    policies, _ = load_agents(path)
+    out: list[dict[str, Any]] = []
+    envs = [make_env(layout, stage=stage) for _ in range(min(lockstep, len(seeds)))]
+    queue = list(seeds)
+    obs: list[dict | None] = [None] * len(envs)
+    for i, env in enumerate(envs):
+        obs[i], _ = env.reset(seed=queue.pop(0))
+    active = list(range(len(envs)))
+    while active:
+        for agent in AGENTS:
+            idx = [i for i in active if agent in envs[i].agents]
+            if not idx:
+                continue
+            acts = policies[agent].act(np.stack([obs[i][agent] for i in idx]), deterministic=True)
+            for k, i in enumerate(idx):
+                envs[i]._pending = getattr(envs[i], "_pending", {})
+                envs[i]._pending[agent] = acts[k] if agent == "uav" else int(acts[k])
+        still = []
+        for i in active:
+            env = envs[i]
+            o, *_ = env.step(env._pending)
+            env._pending = {}
+            obs[i] = {**obs[i], **o}
+            if env.agents:
+                still.append(i)
+                continue
+            oc = env.outcome
+            out.append({"success": env.task_success, "uav_arrived": oc["uav"]["arrived"],
+                        "collided": oc["uav"]["collided"] or oc["ugv"]["collided"],
+                        "timeout": oc["uav"]["timeout"] or oc["ugv"]["timeout"],
+                        "time_s": env.t * env.dt, "uav_return": env.returns["uav"], "ugv_return": env.returns["ugv"]})
+            if queue:
+                obs[i], _ = env.reset(seed=queue.pop(0))
+                still.append(i)
+        active = still
+    return out
+
+
+def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
+             seed: int = 0, stage: int | None = None) -> dict[str, Any]:
+    policies, trained_stage = load_agents(checkpoint)
+    stage = stage or trained_stage
+    if stage == 2 and "ugv" not in policies:
+        raise ValueError(f"{checkpoint}: stage 2 evaluation needs a UGV policy")
+    seeds = [seed + i for i in range(episodes)]
+    chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+    t = time.perf_counter()
+    jobs = [(str(checkpoint), layout, stage, c, 16) for c in chunks]
+    if workers > 1:
+        with mp.get_context("spawn").Pool(len(jobs)) as pool:
+            results = [r for part in pool.map(_episodes, jobs) for r in part]
+    else:
+        results = [r for job in jobs for r in _episodes(job)]
+    n = len(results)
+    k = sum(r["success"] for r in results)
+    lo, hi = wilson_interval(k, n)
+    return {
+        "checkpoint": str(checkpoint), "layout": layout, "stage": stage, "episodes": n, "seed": seed,
+        "success_rate": k / n, "ci95": [lo, hi],
+        "uav_arrival_rate": sum(r["uav_arrived"] for r in results) / n,
+        "collision_rate": sum(r["collided"] for r in results) / n,
+        "timeout_rate": sum(r["timeout"] for r in results) / n,
+        "mean_episode_s": float(np.mean([r["time_s"] for r in results])),
+        "mean_uav_return": float(np.mean([r["uav_return"] for r in results])),
+        "wall_s": time.perf_counter() - t,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m minesar.eval", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True, help="learner checkpoint, run folder, or policy folder")
+    ap.add_argument("--layout", default="original", help="original, complex, or a layout YAML file")
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")
+    ap.add_argument("--stage", type=int, choices=(1, 2), default=None,
+                    help="evaluate as this stage (default: the checkpoint's)")
+    ap.add_argument("--json", default=None, help="also write the result as one JSON object")
+    args = ap.parse_args(argv)
+    if args.episodes < 1 or args.workers < 1:
+        print("error: --episodes and --workers must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        from minesar.sim import load_layout
+        load_layout(args.layout)
+        res = evaluate(args.checkpoint, args.layout, args.episodes, args.workers, args.seed, args.stage)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    lo, hi = res["ci95"]
+    what = "UGV reached the victim" if res["stage"] == 2 else "UAV reached the victim (stage-1 checkpoint)"
+    print(f"layout {res['layout']}, {res['episodes']} episodes, stage {res['stage']}")
+    print(f"success rate     {res['success_rate']:.1%}  (95% CI {lo:.1%} .. {hi:.1%})  [{what}]")
+    print(f"UAV arrival rate {res['uav_arrival_rate']:.1%}")
+    print(f"collision rate   {res['collision_rate']:.1%}")
+    print(f"timeout rate     {res['timeout_rate']:.1%}")
+    print(f"mean episode     {res['mean_episode_s']:.1f} s   ({res['wall_s']:.0f} s wall)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
