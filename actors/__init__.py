@@ -1,1 +1,1 @@
-"""actors"""
+"""Actor processes: envs + batched inference, trajectories out over Zenoh."""

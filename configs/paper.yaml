@@ -18,6 +18,7 @@ stage:                     # Algorithm 1
   threshold: 5000.0        # paper: mean UAV return of a good window
   count: 50                # paper: consecutive good windows before stage 2
   single_stage: false      # ours: true trains both agents from the start (baseline)
+  promote: true            # ours: false stays in stage 1 (UAV-only comparisons, the paper's Fig. 4)
 
 agents:
   uav:

@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-steps", type=int, default=None, help="stop after this many env steps (overrides the config)")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop after this much wall clock")
     ap.add_argument("--single-stage", action="store_true", help="train both agents from the start (the paper's baseline)")
+    ap.add_argument("--stage1-only", action="store_true",
+                    help="never promote to stage 2 (the paper's UAV-only comparisons, Fig. 4)")
     ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
     ap.add_argument("--seed", type=int, default=None, help="override the config seed")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -64,6 +66,8 @@ def load_run_config(args: argparse.Namespace):
         cfg = dataclasses.replace(cfg, max_policy_lag=args.max_lag)
     if args.single_stage:
         cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, single_stage=True))
+    if args.stage1_only:
+        cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, promote=False))
     if args.no_curiosity:
         cfg = dataclasses.replace(cfg, agents={a: dataclasses.replace(c, curiosity_enabled=False)
                                                for a, c in cfg.agents.items()})

@@ -68,6 +68,7 @@ class StageConfig:
     threshold: float = _p(5000.0)           # mean finished-episode UAV return of a good window
     count: int = _p(50, 1, None)            # consecutive good windows to enter stage 2
     single_stage: bool = _p(False)          # True: both agents train from the start (baseline)
+    promote: bool = _p(True)                # False: stay in stage 1 (the paper's UAV-only comparisons, Fig. 4)
 
 
 @dataclass

@@ -73,7 +73,7 @@ class LearnerCore:
         np.random.seed(config.seed)
         self.trainers = {a: AgentTrainer(a, config.agents[a], config) for a in AGENTS}
         s = config.stage
-        self.stage_ctl = StageController(s.window, s.threshold, s.count, s.single_stage)
+        self.stage_ctl = StageController(s.window, s.threshold, s.count if s.promote else 2**62, s.single_stage)
         self.ckpt = CheckpointManager(self.run_dir / "checkpoints", config.checkpoint_every, config.keep_checkpoints)
         self.counters: dict[str, Any] = {"env_steps": 0, "uav_steps": 0, "ugv_steps": 0, "version": 0,
                                          "updates": 0, "wall_s": 0.0, "episodes": 0}
@@ -163,8 +163,9 @@ class LearnerCore:
         return all(self.buffered[a] >= self.cfg.agents[a].buffer_size for a in self.training_agents())
 
     # ------------------------------------------------------------------ update
-    def update(self) -> dict[str, Any]:
-        """Update every training agent on its buffer, bump the version, log and checkpoint."""
+    def update(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Update every training agent on its buffer, bump the version, log and checkpoint.
+        ``extra``: transport metrics (actors alive, drops) written into the same line."""
         stage_before = self.stage
         m: dict[str, Any] = {}
         t0 = time.monotonic()
@@ -196,6 +197,7 @@ class LearnerCore:
             "per_actor_samples": dict(self.per_actor),
         })
         m.update(self.meta)
+        m.update(extra or {})
         for a in AGENTS:
             for k, v in self.windows[a].summary().items():
                 m[f"{a}/{k}"] = v

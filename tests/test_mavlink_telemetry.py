@@ -145,7 +145,7 @@ def test_obstacle_sectors_validation() -> None:
         FWD.to_distances([1.0] * 8)
     with pytest.raises(ValueError):
         FWD.to_distances(np.ones((9, 1)))
-    assert FWD.to_distances([-np.inf] + [1.0] * 8)[0] == 0  # clips up to min_distance
+    assert FWD.to_distances([-np.inf] + [1.0] * 8)[FWD.sector_indices[0]] == 0  # clips up to min_distance
     with pytest.raises(ValueError):
         TelemetryEncoder().obstacle_distance([1.0] * 9)  # no sector map configured
 
@@ -220,7 +220,7 @@ def test_landing_target_round_trip() -> None:
 @given(
     st.lists(st.booleans(), min_size=7, max_size=7),
     st.lists(st.floats(0.125, 30.0, width=32), min_size=7, max_size=7),
-    st.floats(10.0, 90.0),
+    st.floats(10.0, 85.0),
 )
 def test_down_beam_detections_round_trip(flags: list[bool], ranges: list[float], tilt: float) -> None:
     beams = DownBeams(UAV_DOWN_BEAM_ANGLES_DEG, tilt_deg=tilt)
@@ -232,6 +232,13 @@ def test_down_beam_detections_round_trip(flags: list[bool], ranges: list[float],
     np.testing.assert_array_equal(victim, np.array(flags, dtype=np.float32))
     expect = np.where(flags, np.array(ranges, dtype=np.float32), np.nan)
     np.testing.assert_array_equal(dist, expect.astype(np.float32))
+
+
+def test_down_beams_must_be_distinguishable() -> None:
+    with pytest.raises(ValueError, match="apart"):
+        DownBeams(UAV_DOWN_BEAM_ANGLES_DEG, tilt_deg=90.0)  # all straight down: one direction
+    with pytest.raises(ValueError):
+        DownBeams((0.0, 0.5), tilt_deg=30.0)
 
 
 def test_unmatched_landing_target_is_ignored_by_beams() -> None:

@@ -168,3 +168,15 @@ def test_randomized_layout_changes_per_reset():
         env.reset()
         widths.add(round(env.layout.tunnel_width, 3))
     assert len(widths) > 1
+
+
+def test_ugv_collision_ends_only_its_episode():
+    env = make_env("original", stage=2, seed=0, start_jitter=0.0)
+    env.reset(seed=0)
+    for _ in range(100):
+        obs, rew, term, trunc, info = env.step({a: (np.zeros(4) if a == "uav" else 5) for a in env.agents})  # UGV: hard right
+        if "ugv" in term and term["ugv"]:
+            break
+    assert info["ugv"]["collided"] and rew["ugv"] <= -15000 + 10
+    assert env.agents == ["uav"] and not env.task_success
+    env.step({"uav": np.zeros(4)})

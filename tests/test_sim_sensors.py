@@ -106,3 +106,18 @@ def test_ugv_relative_uav_vector_is_in_body_frame():
     assert rel.tolist() == pytest.approx([3.0, 0.0], abs=1e-6)
     assert o[UGV_OBS_SLICES["uav_bearing"]][0] == pytest.approx(0.0, abs=1e-6)
     assert o[UGV_OBS_SLICES["heading"]].tolist() == pytest.approx([0.0, 1.0], abs=1e-6)
+
+
+def test_down_beam_lands_on_a_rock_top():
+    lay = load_layout("original", obstacles=[{"kind": "rock", "x": 12.0, "y": 0.0, "radius": 1.0, "height": 0.5}],
+                      start_jitter=0.0)
+    w = MineWorld(lay)
+    tilt = math.radians(15.0)
+    alt = 2.0
+    # ground hit would be at 7.46 m; the rock spans x in [11, 13] from x0 = 5: entry at 6 m (beam at 0.39 m: side)
+    d, _ = w.down_beam(5.0, 0.0, alt, 0.0, tilt, 12.0)
+    assert d * 12.0 == pytest.approx(6.0 / math.cos(tilt), abs=1e-6)
+    # from x0 = 6.5 the beam enters at 4.5 m above the top (0.79 m) and comes down on it at 5.6 m
+    d, _ = w.down_beam(6.5, 0.0, alt, 0.0, tilt, 12.0)
+    s_top = (alt - 0.5) / math.tan(tilt)
+    assert d * 12.0 == pytest.approx(s_top / math.cos(tilt), abs=1e-6)

@@ -209,22 +209,35 @@ def free_port() -> int:
 class Harness:
     def __init__(self) -> None:
         self.ctx = spawn_context()
-        self.out = self.ctx.Queue()
-        self.procs: dict[str, tuple] = {}
+        self.procs: dict[str, tuple] = {}   # name -> (process, cmd queue, out queue)
         self.seen: list[tuple] = []
 
     def start(self, role: str, name: str, cfg: dict, **args):
-        cmd = self.ctx.Queue()
-        p = self.ctx.Process(target=_child, args=(role, name, cfg, args, self.out, cmd), daemon=True)
+        # One out queue per child: a child killed while its feeder thread holds a shared
+        # queue's write lock would block every other writer forever.
+        cmd, out = self.ctx.Queue(), self.ctx.Queue()
+        p = self.ctx.Process(target=_child, args=(role, name, cfg, args, out, cmd), daemon=True)
         p.start()
-        self.procs[name] = (p, cmd)
+        self.procs[name] = (p, cmd, out)
         return p
+
+    def _poll(self, timeout: float):
+        end = time.monotonic() + timeout
+        while True:
+            for _, _, out in self.procs.values():
+                try:
+                    return out.get_nowait()
+                except queue.Empty:
+                    pass
+            if time.monotonic() >= end:
+                raise queue.Empty
+            time.sleep(0.005)
 
     def send(self, name: str, msg) -> None:
         self.procs[name][1].put(msg)
 
     def _get(self, timeout: float):
-        item = self.out.get(timeout=timeout)
+        item = self._poll(timeout)
         if item[1] == "error":
             pytest.fail(f"child {item[0]} failed:\n{item[2]}")
         self.seen.append(item)
@@ -239,7 +252,9 @@ class Harness:
         while True:
             left = end - time.monotonic()
             if left <= 0:
-                pytest.fail(f"no {tag!r} from {name!r} within {timeout}s; saw {[s[:2] for s in self.seen]}")
+                alive = {n: (p.is_alive(), p.exitcode) for n, (p, _, _) in self.procs.items()}
+                pytest.fail(f"no {tag!r} from {name!r} within {timeout}s; saw {[s[:2] for s in self.seen]};"
+                            f" (alive, exitcode): {alive}")
             try:
                 item = self._get(min(left, 0.25))
             except queue.Empty:
@@ -265,16 +280,16 @@ class Harness:
         return self.seen
 
     def close(self) -> None:
-        for p, cmd in self.procs.values():
+        for p, cmd, _ in self.procs.values():
             if p.is_alive():
                 cmd.put("stop")
         end = time.monotonic() + 5.0
-        while time.monotonic() < end and any(p.is_alive() for p, _ in self.procs.values()):
+        while time.monotonic() < end and any(p.is_alive() for p, _, _ in self.procs.values()):
             try:  # keep draining so no child blocks flushing its queue at exit
-                self.out.get(timeout=0.05)
+                self._poll(0.05)
             except queue.Empty:
                 pass
-        for p, _ in self.procs.values():
+        for p, _, _ in self.procs.values():
             if p.is_alive():
                 p.kill()
             p.join(2.0)

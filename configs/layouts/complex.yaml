@@ -9,8 +9,8 @@ fork_angle_deg: 40.0
 branch_length: 22.0
 branch_width: 6.0
 wall_thickness: 0.2
-victim_distance: 13.0
-target_angle_deg: 5.0
+victim_distance: 8.0
+target_angle_deg: 10.0
 victim_radius: 0.6
 victim_height: 1.0
 theta_1: 1.5

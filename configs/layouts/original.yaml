@@ -9,8 +9,8 @@ fork_angle_deg: 60.0
 branch_length: 16.0
 branch_width: 6.0
 wall_thickness: 0.2
-victim_distance: 9.0
-target_angle_deg: 8.0
+victim_distance: 6.5
+target_angle_deg: 4.0
 victim_radius: 0.6
 victim_height: 1.0
 theta_1: 1.5

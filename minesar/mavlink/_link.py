@@ -71,7 +71,8 @@ class FrameReader:
     ``read`` returns the CRC-valid (and, with a key, correctly signed) MAVLink 2 messages in a
     buffer. Everything else is counted in ``rejected`` by reason: ``bad_prefix`` (junk between
     frames), ``bad_crc``, ``bad_length``, ``bad_flags`` (unknown incompat flags), ``unsigned``,
-    ``bad_signature`` (wrong key or replayed/old timestamp), ``mavlink1``, ``unknown_msg_id``,
+    ``bad_signature`` (wrong key or replayed/old timestamp), ``mavlink1``, ``unknown_msg_id`` (an id
+    outside the common dialect, whose CRC cannot be checked),
     ``truncated`` (partial frame at the end of the buffer), ``malformed``, ``parse_error``.
     """
 

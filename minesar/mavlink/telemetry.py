@@ -247,6 +247,11 @@ class DownBeams:
         object.__setattr__(self, "azimuths_deg", tuple(float(a) for a in self.azimuths_deg))
         angles = [beam_to_landing_angles(a, self.tilt_deg) for a in self.azimuths_deg]  # validates tilt
         object.__setattr__(self, "_angles", angles)
+        units = [_unit(a, self.tilt_deg) for a in self.azimuths_deg]
+        for i in range(len(units)):
+            for j in range(i):
+                if _angle_between(units[i], units[j]) <= 2.0 * self.match_tol_deg:
+                    raise ValueError("two down beams point within 2*match_tol_deg of each other; LANDING_TARGET cannot tell them apart")
 
     def targets(
         self, ranges_m: Sequence[float] | np.ndarray, victim: Sequence[float] | np.ndarray, time_usec: int = 0
@@ -265,13 +270,10 @@ class DownBeams:
 
     def beam_of(self, target: LandingTarget) -> int:
         """Index of the beam that produced ``target``, or -1 if none is within match_tol_deg."""
-        az, tilt = landing_angles_to_beam(target.angle_x, target.angle_y)
+        v = _unit(*landing_angles_to_beam(target.angle_x, target.angle_y))
         best, best_err = -1, self.match_tol_deg
         for k, a in enumerate(self.azimuths_deg):
-            # angular distance between the two unit directions, in degrees
-            u = _unit(a, self.tilt_deg)
-            v = _unit(az, tilt)
-            err = math.degrees(math.acos(max(-1.0, min(1.0, u[0] * v[0] + u[1] * v[1] + u[2] * v[2]))))
+            err = _angle_between(_unit(a, self.tilt_deg), v)
             if err <= best_err:
                 best, best_err = k, err
         return best
@@ -292,6 +294,11 @@ class DownBeams:
 def _unit(azimuth_deg: float, tilt_deg: float) -> tuple[float, float, float]:
     a, t = math.radians(azimuth_deg), math.radians(tilt_deg)
     return math.cos(t) * math.cos(a), math.cos(t) * math.sin(a), math.sin(t)
+
+
+def _angle_between(u: tuple[float, float, float], v: tuple[float, float, float]) -> float:
+    """Angle in degrees between two unit vectors."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, u[0] * v[0] + u[1] * v[1] + u[2] * v[2]))))
 
 
 Telemetry = Union[LocalPositionNED, AttitudeQuaternion, ObstacleScan, LandingTarget]

@@ -6,8 +6,10 @@ Episode rules (the paper leaves these open; decided here):
 - Stage 2: both act. When the UAV arrives first its own episode ends (terminated, it
   got r_arrive) and it holds position over the victim, still visible to the UGV,
   which carries on. If the UAV collides, the UGV's episode is cut (truncated: not its
-  doing). If the UGV arrives or collides the episode ends for both (the UAV, if still
-  flying, is truncated). Success = the UGV within theta_1 of the victim.
+  doing, and it has nobody left to follow). If the UGV arrives or collides, its episode
+  ends and the UAV flies on until its own ends, so a UGV that crashes early in stage 2
+  does not starve the UAV of experience. The env episode ends when both have ended.
+  Success = the UGV within theta_1 of the victim.
 - Continuous UAV actions outside [-1, 1] are clipped (the MAVLink scales assume the
   range); NaN/inf, a wrong shape or an unknown agent raise ValueError.
 - Every UAV action is packed into a MAVLink 2 SET_ATTITUDE_TARGET and decoded by the
@@ -259,9 +261,7 @@ class MineEnv(ParallelEnv):
             self.outcome["ugv"]["arrived"] = ugv_arrived
             self.outcome["ugv"]["collided"] = ugv_collided
             if ugv_arrived or ugv_collided:
-                term["ugv"] = True
-                if "uav" in self.agents and not term["uav"]:
-                    trunc["uav"] = True
+                term["ugv"] = True  # the UAV flies on: its own episode ends on its own terms
             if uav_collided and not term["ugv"]:
                 trunc["ugv"] = True
         if self.t >= self.max_steps:

@@ -136,20 +136,33 @@ class MineWorld:
         hit = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_tall)
         if hit is not None:
             s_hit = hit.alpha * s_end
-        if self.rock_shapes:
+        s_low = max(0.0, (altitude - self.max_rock_height) / tan_t)  # beyond here the beam is below a rock top
+        if self.rock_shapes and s_low < s_hit:
             self.counters.segment_queries += 1
+            ca, sa = math.cos(azimuth), math.sin(azimuth)
             for rh in self.space.segment_query((x, y), (ex, ey), 0.0, self._f_rock):
-                s = rh.alpha * s_end
-                if s < s_hit and altitude - s * tan_t <= self.heights[rh.shape]:
+                s, h = rh.alpha * s_end, self.heights[rh.shape]
+                if s >= s_hit:
+                    continue
+                if altitude - s * tan_t <= h:      # enters through the side
                     s_hit = s
+                    continue
+                s_top = (altitude - h) / tan_t      # else it may come down onto the top
+                cx, cy = rh.shape.offset
+                r = rh.shape.radius
+                if s_top < s_hit and (x + s_top * ca - cx) ** 2 + (y + s_top * sa - cy) ** 2 <= r * r:
+                    s_hit = s_top
         victim = False
+        vx, vy = self.victim_xy
+        # the victim is out of this beam's reach: skip the query (its answer would be "no hit")
+        if (vx - x) ** 2 + (vy - y) ** 2 > (s_end + self.layout.victim_radius) ** 2:
+            return (min(s_hit / math.cos(tilt) / max_range, 1.0), False)
         self.counters.segment_queries += 1
         vh = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_victim)
         if vh is not None:
             s_in = vh.alpha * s_end
             hv = self.layout.victim_height
             s_v = s_in if altitude - s_in * tan_t <= hv else (altitude - hv) / tan_t
-            vx, vy = self.victim_xy
             px, py = x + s_v * math.cos(azimuth), y + s_v * math.sin(azimuth)
             inside = (px - vx) ** 2 + (py - vy) ** 2 <= self.layout.victim_radius ** 2 + 1e-9
             if (s_v == s_in or inside) and s_v < s_hit:

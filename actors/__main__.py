@@ -1,0 +1,117 @@
+"""MineSAR actors: N processes, each stepping K envs and feeding a learner over Zenoh.
+
+    python -m actors --connect tcp/HOST:7447 --run-id NAME --num-actors N --envs-per-actor K \
+        [--layout original] [--auth CREDENTIALS_FILE] [--tls TLS.yaml]
+
+Actor processes start with the spawn context (a Zenoh session does not survive fork).
+This supervisor restarts an actor that dies and stops them all on Ctrl-C or SIGTERM.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import re
+import signal
+import socket
+import sys
+import time
+
+log = logging.getLogger("minesar.actors")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m actors", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--connect", action="append", default=None,
+                    help="learner endpoint, e.g. tcp/10.0.0.5:7447 (repeatable; default tcp/127.0.0.1:7447)")
+    ap.add_argument("--run-id", required=True, help="the learner's run id")
+    ap.add_argument("--num-actors", type=int, default=2, help="actor processes (default: %(default)s)")
+    ap.add_argument("--envs-per-actor", type=int, default=8, help="envs per actor (default: %(default)s)")
+    ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    ap.add_argument("--horizon", type=int, default=64, help="steps per segment (default: %(default)s)")
+    ap.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX-0..N-1 (default: host name)")
+    ap.add_argument("--seed", type=int, default=None, help="base seed (default: from the actor id)")
+    ap.add_argument("--auth", default=None, help="file with one 'user:password' line (zenoh usrpwd)")
+    ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
+    ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
+    return ap
+
+
+def _prefix() -> str:
+    host = re.sub(r"[^A-Za-z0-9_.-]", "-", socket.gethostname())[:40].strip("-.") or "host"
+    return f"{host}-{os.getpid()}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from minesar.sim import LayoutError, load_layout
+    from minesar.wire.security import zenoh_config
+    from minesar.wire.session import spawn_context
+    from minesar.wire.topics import validate_actor_id, validate_run_id
+    from actors.actor import ActorOptions, actor_main
+    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    prefix = args.actor_prefix or _prefix()
+    try:
+        if args.num_actors < 1 or args.envs_per_actor < 1:
+            raise ValueError("--num-actors and --envs-per-actor must be >= 1")
+        validate_run_id(args.run_id)
+        ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
+        load_layout(args.layout)
+        zenoh_config(connect=connect, auth_credentials=args.auth, tls=args.tls)  # refuse bad files now
+    except (ValueError, FileNotFoundError, LayoutError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    base_seed = args.seed if args.seed is not None else (abs(hash(prefix)) % 100_000) * 1000
+    ctx = spawn_context()
+    opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
+                         envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
+                         auth=args.auth, tls=args.tls) for i, aid in enumerate(ids)]
+    procs = [None] * len(opts)
+    restarts = [0] * len(opts)
+    stopping = False
+
+    def _stop(signum, frame):  # noqa: ARG001
+        nonlocal stopping
+        stopping = True
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+    def start(i: int) -> None:
+        o = opts[i]
+        if restarts[i]:
+            o.seed += 7919  # fresh episodes after a restart
+        p = ctx.Process(target=actor_main, args=(o,), name=o.actor_id)
+        p.start()
+        procs[i] = p
+
+    for i in range(len(opts)):
+        start(i)
+    log.info("started %d actors (%s) -> %s, run %s", len(opts), ", ".join(ids), ",".join(connect), args.run_id)
+    while not stopping:
+        time.sleep(0.5)
+        for i, p in enumerate(procs):
+            if p is not None and not p.is_alive() and not stopping:
+                if args.no_restart:
+                    log.warning("actor %s exited (%s)", opts[i].actor_id, p.exitcode)
+                    procs[i] = None
+                    continue
+                restarts[i] += 1
+                log.warning("actor %s died (exit %s); restart %d", opts[i].actor_id, p.exitcode, restarts[i])
+                start(i)
+        if all(p is None for p in procs):
+            break
+    for p in procs:
+        if p is not None and p.is_alive():
+            p.terminate()  # SIGTERM: the actor closes its session and liveliness token
+    for p in procs:
+        if p is not None:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""One actor process: K envs, batched single-thread inference, segments out over Zenoh.
+
+Life cycle: open a session (this process was started with spawn), declare the liveliness
+token ``alive/<actor_id>``, fetch the latest weights from the learner's queryable (retrying
+while the learner is away), then loop: adopt newer weights from the publisher, collect one
+time horizon, publish each segment (BLOCK + RELIABLE), publish a status now and then.
+While no learner is subscribed the actor waits instead of stepping, keeping its envs and
+episodes where they are; Zenoh reconnects by itself when the learner comes back.
+"""
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger("minesar.actor")
+
+
+@dataclass
+class ActorOptions:
+    actor_id: str
+    run_id: str
+    connect: list[str]
+    layout: str = "original"
+    envs: int = 8
+    seed: int = 0
+    horizon: int = 64
+    auth: str | None = None     # one-line "user:password" file
+    tls: str | None = None      # YAML: root_ca, cert, key, mtls
+    status_every_s: float = 5.0
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+
+
+class Actor:
+    def __init__(self, opts: ActorOptions) -> None:
+        self.opts = opts
+        self.stop = threading.Event()
+        self._lock = threading.Lock()
+        self._pending: bytes | None = None
+        self.version = -1
+        self.published = 0
+        self.bad_weights = 0
+
+    def _on_weights(self, sample) -> None:
+        with self._lock:
+            self._pending = sample.payload.to_bytes()
+
+    def _adopt(self, col) -> bool:
+        """Install the newest weights received, if any; a bad message is dropped and counted."""
+        from minesar.weights import policies_from_message
+        from minesar.wire import WireError, decode_weights
+        with self._lock:
+            data, self._pending = self._pending, None
+        if data is None:
+            return False
+        try:
+            msg = decode_weights(data, self.opts.run_id)
+        except WireError as e:
+            self.bad_weights += 1
+            log.warning("%s: dropped a bad weights message (%s)", self.opts.actor_id, e)
+            return False
+        if msg.version == self.version:
+            return False
+        # any other version is adopted: after a learner restart from a checkpoint it may be lower
+        col.set_weights(policies_from_message(msg), msg.version, msg.stage)
+        self.version = msg.version
+        return True
+
+    def run(self) -> None:
+        import torch
+        torch.set_num_threads(1)
+        from minesar.collector import Collector
+        from minesar.wire import encode_segment, encode_status
+        from minesar.wire.security import zenoh_config
+        from minesar.wire.session import declare_publisher, get_latest, open_session
+        from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
+        o = self.opts
+        zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
+        session = open_session(zc)
+        try:
+            token = session.liveliness().declare_token(alive_key(o.run_id, o.actor_id))
+            sub = session.declare_subscriber(weights_key(o.run_id), self._on_weights)
+            pubs = {a: declare_publisher(session, traj_key(o.run_id, a, o.actor_id)) for a in ("uav", "ugv")}
+            status_pub = declare_publisher(session, stats_key(o.run_id, o.actor_id), reliable=False)
+            col = Collector(o.layout, num_envs=o.envs, stage=1, seed=o.seed, env_overrides=o.env_overrides)
+            # the latest weights, from the queryable; wait for a learner if there is none yet
+            while not self.stop.is_set() and self.version < 0:
+                data = get_latest(session, weights_key(o.run_id), timeout=2.0)
+                if data is not None:
+                    with self._lock:
+                        if self._pending is None:
+                            self._pending = data
+                if not self._adopt(col) and self.version < 0:
+                    log.info("%s: waiting for the learner at %s", o.actor_id, ",".join(o.connect))
+                    time.sleep(1.0)
+            log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
+            last_status = time.monotonic()
+            t0, steps0 = time.monotonic(), col.env_steps
+            while not self.stop.is_set():
+                self._adopt(col)
+                if not pubs["uav"].matching_status.matching:
+                    time.sleep(0.2)  # no learner listening: keep our place, do not step
+                    continue
+                segs, stats = col.collect(o.horizon)
+                for i, seg in enumerate(segs):
+                    if i == 0:
+                        seg.episodes = stats  # finished-episode stats travel with the first segment
+                    pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg))
+                    self.published += 1
+                now = time.monotonic()
+                if now - last_status >= o.status_every_s:
+                    sps = (col.env_steps - steps0) / max(1e-9, now - t0)
+                    status_pub.put(encode_status(o.run_id, o.actor_id, env_steps=col.env_steps,
+                                                 episodes=len(stats), sps=sps, policy_version=self.version))
+                    last_status = now
+        finally:
+            try:
+                token.undeclare()  # type: ignore[possibly-undefined]
+                sub.undeclare()  # type: ignore[possibly-undefined]
+            except Exception:  # pragma: no cover
+                pass
+            session.close()
+
+
+def actor_main(opts: ActorOptions) -> None:
+    """Entry point of a spawned actor process."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    actor = Actor(opts)
+
+    def _stop(signum, frame):  # noqa: ARG001
+        actor.stop.set()
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    actor.run()

@@ -1,0 +1,184 @@
+"""The learner as a Zenoh service: actors on any machine attach to it.
+
+Subscribes to ``minesar/<run>/traj/**``, validates every message (`minesar.wire`), drops
+and counts bad ones per reason and per sender, feeds good segments to `LearnerCore`
+through a bounded queue, publishes weights after each update and answers queries for
+the latest weights (so an actor that starts late begins at once). Membership comes from
+liveliness tokens ``minesar/<run>/alive/<actor>``; a trajectory from an actor that has no
+token is dropped as ``unknown_actor``.
+
+Listening defaults to loopback. Listening on other interfaces is explicit
+(``--listen tcp/0.0.0.0:7447``); without ``--auth``/``--tls`` anyone who can reach the
+port can then feed the learner data.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from learner.config import TrainerConfig
+from learner.core import LearnerCore
+from learner.progress import ProgressPrinter
+from minesar.weights import to_wire
+from minesar.wire.security import zenoh_config
+from minesar.wire import DropCounter, WireError, decode_segment, encode_weights
+from minesar.wire.topics import alive_sub_key, parse_actor_key, parse_traj_key, traj_sub_key, weights_key, stats_sub_key
+
+log = logging.getLogger("minesar.learner")
+
+
+@dataclass
+class ServiceOptions:
+    listen: str = "tcp/127.0.0.1:7447"
+    run_id: str = "run"
+    auth: str | None = None        # zenoh usrpwd dictionary file: one "user:password" per accepted actor
+    tls: str | None = None         # YAML: root_ca, cert, key, mtls
+    quiet: bool = False
+    queue_size: int = 256          # segments waiting for the learner (backpressure beyond)
+    extra_listen: tuple[str, ...] = ()
+
+
+class LearnerService:
+    def __init__(self, cfg: TrainerConfig, run_dir: str, opts: ServiceOptions, resume: bool = False) -> None:
+        self.cfg, self.opts = cfg, opts
+        self.zcfg = zenoh_config(listen=[opts.listen, *opts.extra_listen], auth_dictionary=opts.auth, tls=opts.tls)
+        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen})
+        self.run_id = opts.run_id
+        self.drops = DropCounter(log)
+        self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size)
+        self.alive: set[str] = set()
+        self.ever_alive: set[str] = set()
+        self.status: dict[str, dict[str, Any]] = {}
+        self._lock = threading.Lock()
+        self._latest: bytes = b""
+        self._stop = threading.Event()
+        self.progress = ProgressPrinter(quiet=opts.quiet)
+        self.backpressure_waits = 0
+
+    # ------------------------------------------------------------------ zenoh callbacks (other threads)
+    def _on_traj(self, sample) -> None:
+        key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
+        while not self._stop.is_set():
+            try:
+                self.q.put((key, data), timeout=0.5)
+                return
+            except queue.Full:
+                self.backpressure_waits += 1  # the learner is behind: hold the actor (BLOCK congestion)
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+        try:
+            actor = parse_actor_key(str(sample.key_expr), self.run_id, kind="alive")
+        except (WireError, ValueError):
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.alive.discard(actor)
+                log.info("actor %s left", actor)
+            else:
+                self.alive.add(actor)
+                self.ever_alive.add(actor)
+                log.info("actor %s joined", actor)
+
+    def _on_stats(self, sample) -> None:
+        from minesar.wire import decode_status
+        try:
+            st = decode_status(sample.payload.to_bytes(), self.run_id)
+        except WireError as e:
+            self.drops.record(e, sender=str(sample.key_expr).rsplit("/", 1)[-1])
+            return
+        with self._lock:
+            self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version}
+
+    def _on_query(self, query) -> None:
+        data = self._latest
+        if data:
+            query.reply(weights_key(self.run_id), data)
+
+    # ------------------------------------------------------------------ main loop
+    def _publish_weights(self) -> None:
+        agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
+        self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents)
+        self.weights_pub.put(self._latest)
+
+    def _handle(self, key: str, data: bytes) -> None:
+        try:
+            agent, actor = parse_traj_key(key, self.run_id)
+        except (WireError, ValueError) as e:
+            self.drops.record(e if isinstance(e, WireError) else WireError("key", str(e)), sender=key[-64:])
+            return
+        with self._lock:
+            known = actor in self.alive
+        if not known:
+            self.drops.drop("unknown_actor", sender=actor, detail="no liveliness token")
+            return
+        try:
+            _, seg = decode_segment(data, self.run_id, actor_id=actor, agent=agent)
+        except WireError as e:
+            self.drops.record(e, sender=actor)
+            return
+        self.core.add_episodes(seg.episodes)
+        self.core.add_segment(seg, actor_id=actor, nbytes=len(data))
+
+    def _on_signal(self, signum, frame) -> None:  # noqa: ARG002
+        self._stop.set()
+
+    def run(self, max_wall_s: float | None = None) -> None:
+        import zenoh
+        from minesar.wire.session import declare_publisher, open_session
+        old = (signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal))
+        session = open_session(self.zcfg)
+        t0 = time.monotonic()
+        try:
+            self.weights_pub = declare_publisher(session, weights_key(self.run_id))
+            self._publish_weights()
+            subs = [
+                session.declare_subscriber(traj_sub_key(self.run_id), self._on_traj),
+                session.declare_subscriber(stats_sub_key(self.run_id), self._on_stats),
+                session.liveliness().declare_subscriber(alive_sub_key(self.run_id), self._on_alive, history=True),
+            ]
+            qable = session.declare_queryable(weights_key(self.run_id), self._on_query)
+            self.progress.note(f"learner {self.run_id} listening on {self.opts.listen} (stage {self.core.stage}, "
+                               f"version {self.core.version}, env step {self.core.env_steps})")
+            while not self._stop.is_set() and not self.core.done():
+                if max_wall_s is not None and time.monotonic() - t0 > max_wall_s:
+                    break
+                try:
+                    key, data = self.q.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                self._handle(key, data)
+                if self.core.ready():
+                    m = self.core.update(extra=self._extra_metrics())
+                    self._publish_weights()
+                    with self._lock:
+                        alive = len(self.alive)
+                    self.progress.update(m, alive=alive)
+        finally:
+            self._stop.set()
+            self.core.save_checkpoint()
+            try:
+                for s in locals().get("subs", []):
+                    s.undeclare()
+                if "qable" in locals():
+                    qable.undeclare()
+            except Exception:  # pragma: no cover - best effort on shutdown
+                pass
+            session.close()
+            signal.signal(signal.SIGINT, old[0])
+            signal.signal(signal.SIGTERM, old[1])
+            self.progress.close()
+
+    def _extra_metrics(self) -> dict[str, Any]:
+        with self._lock:
+            alive = sorted(self.alive)
+            status = dict(self.status)
+        return {"actors_alive": len(alive), "actors": alive, "dropped": self.drops.snapshot(),
+                "dropped_invalid_total": self.drops.total, "ingest_queue": self.q.qsize(),
+                "backpressure_waits": self.backpressure_waits, "actor_status": status}

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Attach extra actors from this machine to a running learner.
+#
+#   scripts/launch_actors.sh --connect tcp/HOST:7447 --run-id NAME [--num-actors N]
+#                            [--envs-per-actor K] [--layout L] [--auth CRED_FILE] [--tls TLS.yaml]
+#
+# Sets up .venv if needed, then runs `python -m actors` with these options (see
+# `python -m actors --help`). The learner must listen on an interface this machine can
+# reach (e.g. --listen tcp/0.0.0.0:7447) and, if it requires authentication, the
+# credentials file holds one "user:password" line it accepts.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+case "${1:-}" in -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
+bash "$ROOT/scripts/setup_env.sh"
+cd "$ROOT"
+exec "$ROOT/.venv/bin/python" -m actors "$@"
