@@ -35,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--auth", default=None, help="file with one 'user:password' line (zenoh usrpwd)")
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
+    ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
     return ap
 
 
@@ -67,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     ctx = spawn_context()
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
-                         auth=args.auth, tls=args.tls) for i, aid in enumerate(ids)]
+                         auth=args.auth, tls=args.tls, status_every_s=args.status_every)
+            for i, aid in enumerate(ids)]
     procs = [None] * len(opts)
     restarts = [0] * len(opts)
     stopping = False

@@ -62,7 +62,7 @@ class Actor:
             self.bad_weights += 1
             log.warning("%s: dropped a bad weights message (%s)", self.opts.actor_id, e)
             return False
-        if msg.version == self.version:
+        if msg.version == self.version and msg.stage == col.stage:
             return False
         # any other version is adopted: after a learner restart from a checkpoint it may be lower
         col.set_weights(policies_from_message(msg), msg.version, msg.stage)
@@ -105,9 +105,8 @@ class Actor:
                     time.sleep(0.2)  # no learner listening: keep our place, do not step
                     continue
                 segs, stats = col.collect(o.horizon)
-                for i, seg in enumerate(segs):
-                    if i == 0:
-                        seg.episodes = stats  # finished-episode stats travel with the first segment
+                attach_episodes(segs, stats)
+                for seg in segs:
                     pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg))
                     self.published += 1
                 now = time.monotonic()
@@ -123,6 +122,18 @@ class Actor:
             except Exception:  # pragma: no cover
                 pass
             session.close()
+
+
+def attach_episodes(segments: list, episodes: list) -> None:
+    """Finished-episode stats travel inside segments; a segment carries at most len(segment)
+    of them (the wire's rule). Every episode ended inside some segment, so they always fit."""
+    i = 0
+    for seg in segments:
+        take = episodes[i: i + len(seg)]
+        seg.episodes = list(take)
+        i += len(take)
+    if i < len(episodes):  # pragma: no cover - impossible by construction; keep the counts honest
+        raise RuntimeError(f"{len(episodes) - i} episode stats did not fit the segments")
 
 
 def actor_main(opts: ActorOptions) -> None:

@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     run_id = args.run_id or time.strftime("run-%Y%m%d-%H%M%S")
     try:
         cfg = load_run_config(args)
+        from minesar.wire.topics import validate_run_id
+        validate_run_id(run_id)  # it names files and Zenoh keys
         if args.local:
             from minesar.sim import load_layout
             load_layout(args.layout)  # refuse a bad layout before any process starts
@@ -90,21 +92,23 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     torch.set_num_threads(1)
     run_dir = os.path.join(args.runs_dir, run_id)
+    if args.local and (args.workers < 1 or args.envs < args.workers):
+        print(f"error: --workers must be >= 1 and --envs >= --workers (got {args.envs} envs, {args.workers} workers)",
+              file=sys.stderr)
+        return 2
     try:
         if args.local:
             from learner.local import LocalTrainer
-            trainer = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
-                                   quiet=args.quiet)
-            max_wall = args.max_minutes * 60 if args.max_minutes else None
-            trainer.run(max_wall_s=max_wall)
+            runner = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
+                                  quiet=args.quiet)
         else:
             from learner.service import LearnerService, ServiceOptions
-            svc = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,
-                                                              run_id=run_id, quiet=args.quiet), resume=args.resume)
-            svc.run(max_wall_s=args.max_minutes * 60 if args.max_minutes else None)
+            runner = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,
+                                                                 run_id=run_id, quiet=args.quiet), resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    runner.run(max_wall_s=args.max_minutes * 60 if args.max_minutes else None)
     print(f"run {run_id}: checkpoints in {run_dir}/checkpoints, metrics in {run_dir}/metrics.jsonl")
     return 0
 

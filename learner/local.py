@@ -60,6 +60,8 @@ def _worker(worker_id: int, layout: str, num_envs: int, seed: int, horizon: int,
 class LocalTrainer:
     def __init__(self, cfg: TrainerConfig, run_dir: str, layout: str, num_envs: int, workers: int,
                  resume: bool = False, env_overrides: dict | None = None, quiet: bool = False) -> None:
+        if workers < 1 or num_envs < 1:
+            raise ValueError(f"--workers ({workers}) and --envs ({num_envs}) must be >= 1")
         if num_envs < workers:
             raise ValueError(f"--envs {num_envs} must be >= --workers {workers}")
         self.cfg, self.layout, self.num_envs, self.workers = cfg, layout, num_envs, workers
@@ -118,16 +120,18 @@ class LocalTrainer:
                 except queue.Empty:
                     self._restart_dead()
                     continue
+                stage_seen = core.stage
                 core.add_episodes(stats)
                 for s in segs:
                     core.add_segment(s, actor_id=f"worker-{wid}")
+                if core.stage != stage_seen:
+                    # Algorithm 1 switched: workers must hear it now (their stage-1 data is dropped)
+                    self._broadcast()
+                    self.progress.note(f"stage {core.stage} begins at env step {core.env_steps}")
                 if core.ready():
-                    stage_before = core.stage
                     last = core.update()
                     self._broadcast()
                     self.progress.update(last, alive=sum(p.is_alive() for p in self.procs))
-                    if core.stage != stage_before:
-                        self.progress.note(f"stage {core.stage} begins at env step {core.env_steps}")
         finally:
             self.stop.set()
             core.save_checkpoint()

@@ -153,7 +153,11 @@ class LearnerService:
                     key, data = self.q.get(timeout=0.5)
                 except queue.Empty:
                     continue
+                stage_seen = self.core.stage
                 self._handle(key, data)
+                if self.core.stage != stage_seen:
+                    self._publish_weights()  # actors must switch now: their stage-1 data is dropped
+                    self.progress.note(f"stage {self.core.stage} begins at env step {self.core.env_steps}")
                 if self.core.ready():
                     m = self.core.update(extra=self._extra_metrics())
                     self._publish_weights()

@@ -35,7 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     opts = {"victim_branch": args.branch} if args.branch is not None else None
     if args.checkpoint is not None:
         from minesar.eval import run_policy_episode, load_agents
-        policies, stage = load_agents(args.checkpoint)
+        try:
+            policies, stage = load_agents(args.checkpoint)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         env = make_env(layout, stage=stage)
         res = run_policy_episode(env, policies, seed=args.seed, options=opts)
     else:

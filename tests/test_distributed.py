@@ -1,0 +1,237 @@
+"""The actor-learner system over Zenoh, as separate processes on loopback.
+
+Each test starts `python -m learner` (service mode) and `python -m actors` with a tiny
+config, and reads the learner's metrics.jsonl. Every wait is bounded.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+TINY = """
+max_steps: {max_steps}
+max_policy_lag: 4
+checkpoint_every: 2
+stage: {{window: {window}, threshold: {threshold}, count: {count}}}
+agents:
+  uav: {{buffer_size: 512, batch_size: 256, num_epoch: 1, time_horizon: 32, hidden_units: 32}}
+  ugv: {{buffer_size: 512, batch_size: 256, num_epoch: 1, time_horizon: 32, hidden_units: 32}}
+"""
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class System:
+    def __init__(self, tmp: Path, max_steps=200_000, window=10_000, threshold=5000.0, count=50):
+        self.tmp = tmp
+        self.port = free_port()
+        self.ep = f"tcp/127.0.0.1:{self.port}"
+        self.cfg = tmp / "tiny.yaml"
+        self.cfg.write_text(TINY.format(max_steps=max_steps, window=window, threshold=threshold, count=count))
+        self.runs = tmp / "runs"
+        self.procs: list[subprocess.Popen] = []
+        self.learner: subprocess.Popen | None = None
+
+    def start_learner(self, *extra: str, resume: bool = False) -> subprocess.Popen:
+        args = [PY, "-m", "learner", "--config", str(self.cfg), "--run-id", "t", "--runs-dir", str(self.runs),
+                "--listen", self.ep, "--quiet", *extra] + (["--resume"] if resume else [])
+        self.learner = subprocess.Popen(args, cwd=ROOT, stdout=open(self.tmp / "learner.log", "ab"),
+                                        stderr=subprocess.STDOUT)
+        self.procs.append(self.learner)
+        return self.learner
+
+    def start_actors(self, n=2, prefix="a", *extra: str, log="actors.log") -> subprocess.Popen:
+        p = subprocess.Popen([PY, "-m", "actors", "--connect", self.ep, "--run-id", "t", "--num-actors", str(n),
+                              "--envs-per-actor", "2", "--horizon", "32", "--actor-prefix", prefix,
+                              "--status-every", "0.5", *extra],
+                             cwd=ROOT, stdout=open(self.tmp / log, "ab"), stderr=subprocess.STDOUT)
+        self.procs.append(p)
+        return p
+
+    def metrics(self) -> list[dict]:
+        f = self.runs / "t" / "metrics.jsonl"
+        if not f.is_file():
+            return []
+        return [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+
+    def wait(self, pred, timeout=90.0, what="condition"):
+        t = time.monotonic()
+        while time.monotonic() - t < timeout:
+            m = self.metrics()
+            if m and pred(m):
+                return m
+            if self.learner is not None and self.learner.poll() is not None:
+                break
+            time.sleep(0.5)
+        logs = "\n".join((self.tmp / f).read_text(errors="replace")[-3000:] for f in ("learner.log", "actors.log")
+                         if (self.tmp / f).exists())
+        raise AssertionError(f"timed out waiting for {what}\n{logs}")
+
+    def stop(self):
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.fixture
+def system(tmp_path):
+    s = System(tmp_path)
+    yield s
+    s.stop()
+
+
+def test_end_to_end_two_actors_and_stage_switch(tmp_path):
+    sysm = System(tmp_path, window=256, threshold=-1e9, count=2)  # promote after two windows
+    try:
+        sysm.start_learner()
+        sysm.start_actors(2, "e2e")
+        m = sysm.wait(lambda m: len(m) >= 6 and m[-1]["stage"] == 2 and m[-1]["ugv_steps"] > 0, what="stage 2 updates")
+        # both actors' samples reached the learner
+        seen = set()
+        for line in m:
+            seen |= set(line["per_actor_samples"])
+        assert {"e2e-0", "e2e-1"} <= seen
+        assert m[-1]["actors_alive"] == 2
+        # versions advance and every actor follows them (from its status messages)
+        m = sysm.wait(lambda m: all(st["policy_version"] >= 3 for st in m[-1]["actor_status"].values())
+                      and len(m[-1]["actor_status"]) == 2, what="actors at version >= 3")
+        assert [x["version"] for x in m] == list(range(1, len(m) + 1))
+        assert m[0]["stage"] in (1, 2) and m[-1]["stage"] == 2
+    finally:
+        sysm.stop()
+
+
+def test_killed_actor_is_noticed_training_goes_on_and_it_rejoins(system):
+    system.start_learner()
+    sup = system.start_actors(2, "k")
+    system.wait(lambda m: m[-1]["actors_alive"] == 2, what="two actors")
+    # SIGKILL one actor process (a child of the supervisor, not its resource tracker)
+    out = subprocess.run(["pgrep", "-P", str(sup.pid)], capture_output=True, text=True).stdout.split()
+    actors = [int(p) for p in out if "resource_tracker" not in Path(f"/proc/{p}/cmdline").read_text(errors="ignore")]
+    assert len(actors) == 2, "the supervisor has two actor children"
+    os.kill(actors[0], signal.SIGKILL)
+    v_kill = system.metrics()[-1]["version"]
+    # liveliness notices the death, training goes on, the supervisor restarts it and it rejoins
+    m = system.wait(lambda m: m[-1]["version"] >= v_kill + 3 and m[-1]["actors_alive"] == 2, what="rejoin")
+    learner_log = (system.tmp / "learner.log").read_text()
+    assert " left" in learner_log
+    log = (system.tmp / "actors.log").read_text()
+    assert "died" in log and "restart 1" in log
+    assert learner_log.count("joined") >= 3
+
+
+def test_learner_restart_with_resume_actors_reconnect(tmp_path):
+    sysm = System(tmp_path, window=256, threshold=-1e9, count=2)
+    try:
+        sysm.start_learner()
+        sysm.start_actors(2, "r")
+        m = sysm.wait(lambda m: len(m) >= 4 and m[-1]["stage"] == 2, what="updates in stage 2")
+        sysm.learner.send_signal(signal.SIGTERM)
+        sysm.learner.wait(timeout=30)
+        before = sysm.metrics()[-1]
+        time.sleep(2.0)
+        sysm.start_learner(resume=True)
+        m = sysm.wait(lambda m: m[-1]["version"] >= before["version"] + 3 and m[-1]["actors_alive"] == 2,
+                      what="training after the restart")
+        after = [x for x in m if x["version"] > before["version"]]
+        assert after[0]["env_steps"] > before["env_steps"]          # counters continue
+        assert all(x["stage"] == 2 for x in after)                    # no stage lost
+        assert after[0]["version"] == before["version"] + 1
+        assert set(after[-1]["per_actor_samples"]) <= {"r-0", "r-1"}
+    finally:
+        sysm.stop()
+
+
+_EVIL = r'''
+import sys, time, numpy as np, msgpack
+sys.path.insert(0, {root!r})
+from minesar.wire.session import ZenohConfig, open_session, declare_publisher
+from minesar.wire import encode_segment
+from minesar.wire.topics import traj_key, alive_key
+from minesar.rollout import Segment
+s = open_session(ZenohConfig(connect=[{ep!r}]))
+tok = s.liveliness().declare_token(alive_key("t", "evil"))
+time.sleep(1.5)
+pub = declare_publisher(s, traj_key("t", "uav", "evil"))
+T = 4
+def seg(**kw):
+    d = dict(agent="uav", obs=np.zeros((T, 34), np.float32), actions=np.zeros((T, 4), np.float32),
+             logp=np.zeros(T, np.float32), rewards=np.zeros(T, np.float32), terminated=np.zeros(T, bool),
+             truncated=np.zeros(T, bool), next_obs=np.zeros((T, 34), np.float32), policy_version=0, stage=1)
+    d.update(kw); return Segment(**d)
+good = encode_segment("t", "evil", seg())
+bad = [b"\xc1garbage", good[: len(good) // 2], b"\x00" * (17 * 1024 * 1024)]
+obj = msgpack.unpackb(good, raw=False)
+obj["arrays"] = dict(obj.get("arrays", {{}}))
+def mutate(fn):
+    o = msgpack.unpackb(good, raw=False); fn(o); return msgpack.packb(o, use_bin_type=True)
+def wrong_shape(o):
+    a = o["arrays"]["obs"]; a["shape"] = [T, 33]; a["data"] = a["data"][: T * 33 * 4]
+def nan(o):
+    a = o["arrays"]["rewards"]; a["data"] = np.full(T, np.nan, np.float32).tobytes()
+bad += [mutate(wrong_shape), mutate(nan), mutate(lambda o: o.update(v=99))]
+for _ in range(3):
+    for b in bad:
+        pub.put(b)
+    time.sleep(0.3)
+stranger = declare_publisher(s, traj_key("t", "uav", "stranger"))  # no liveliness token
+stranger.put(good)
+time.sleep(2.0)
+print("sent", len(bad))
+'''
+
+
+def test_malformed_messages_are_dropped_and_counted(system):
+    system.start_learner()
+    system.start_actors(1, "ok")
+    system.wait(lambda m: len(m) >= 1, what="first update")
+    script = system.tmp / "evil.py"
+    script.write_text(_EVIL.format(root=str(ROOT), ep=system.ep))
+    out = subprocess.run([PY, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "sent" in out.stdout, out.stderr[-2000:]
+    m = system.wait(lambda m: m[-1]["dropped"]["total"] >= 6 and "unknown_actor" in m[-1]["dropped"]["by_reason"],
+                    what="drops counted")
+    by_reason = m[-1]["dropped"]["by_reason"]
+    for reason in ("msgpack", "too_large", "shape", "nonfinite", "schema_version", "unknown_actor"):
+        assert by_reason.get(reason, 0) >= 1, (reason, by_reason)
+    assert "evil" in m[-1]["dropped"]["by_sender"]
+    assert system.learner.poll() is None, "the learner survives bad input"
+    assert "evil" not in m[-1]["per_actor_samples"]
+
+
+def test_wrong_credentials_are_refused(system, tmp_path):
+    users = tmp_path / "users.txt"
+    users.write_text("actor1:s3cret\n")
+    good = tmp_path / "good.txt"
+    good.write_text("actor1:s3cret\n")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("actor1:wrong\n")
+    system.start_learner("--auth", str(users))
+    system.start_actors(1, "good", "--auth", str(good))
+    system.start_actors(1, "bad", "--auth", str(bad), log="bad.log")
+    m = system.wait(lambda m: len(m) >= 3, what="updates from the good actor")
+    seen = set()
+    for line in m:
+        seen |= set(line["per_actor_samples"]) | set(line["actors"])
+    assert "good-0" in seen and "bad-0" not in seen
