@@ -2,8 +2,8 @@
 # Keys marked "paper" are the table's values, exactly. Keys marked "ours" are not in the
 # paper; the reason follows each. Read and checked by learner.config.load_config.
 
-max_steps: 20000000        # ours: env steps over which lr/beta/epsilon decay linearly; the paper
-                           # shows >10M UAV steps (Fig. 4) but gives no total
+max_steps: 10000000        # ours: env steps; training stops there and lr/beta/epsilon decay linearly
+                           # to it. The paper trains the UAV for 1e7 steps (Fig. 4, Fig. 5)
 reward_scale: 0.001        # ours: multiplies both reward signals before value learning. The paper's
                            # rewards are O(10^4) and unnormalised; scaling both signals by one
                            # constant leaves the batch-normalised advantage, hence the policy

@@ -74,7 +74,7 @@ class StageConfig:
 @dataclass
 class TrainerConfig:
     agents: dict[str, AgentConfig] = field(default_factory=lambda: default_agents())
-    max_steps: int = _p(20_000_000, 1, None)  # env steps over which schedules decay; training stops there
+    max_steps: int = _p(10_000_000, 1, None)  # env steps over which schedules decay; training stops there
     # reward_scale multiplies BOTH reward signals (extrinsic after its strength, intrinsic)
     # before GAE and value learning. The paper's rewards are O(10^4) and unnormalised
     # (terminal +-7000/-15000), which gives value targets of the same size and huge value

@@ -87,7 +87,7 @@ def test_uav_observation_fields():
     env = make_env("original", stage=1, seed=0, start_jitter=0.0)
     o, _ = env.reset(seed=0)
     u = o["uav"]
-    assert u[UAV_OBS_SLICES["position"]].tolist() == pytest.approx([3.0, 0.0, 1.5])
+    assert u[UAV_OBS_SLICES["position"]].tolist() == pytest.approx([3.0, 0.0, 2.0])
     assert u[UAV_OBS_SLICES["quaternion"]].tolist() == pytest.approx([1, 0, 0, 0])
     assert (u[UAV_OBS_SLICES["prev_action"]] == 0).all()
     act = np.array([0.1, -0.2, 0.3, 0.05], np.float32)

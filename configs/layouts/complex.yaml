@@ -18,7 +18,7 @@ theta_2: 4.0
 time_limit_s: 60.0
 control_hz: 10.0
 ugv_start: [2.0, 0.0]
-uav_start: [3.0, 0.0, 1.5]
+uav_start: [3.0, 0.0, 2.0]   # mid-height: from the fork centre the outer down beams reach both victim places
 start_jitter: 0.3
 uav_forward_range: 10.0
 uav_down_range: 12.0

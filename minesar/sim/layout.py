@@ -79,7 +79,7 @@ class Layout:
     control_hz: float = 10.0
     # start poses
     ugv_start: tuple[float, float] = (2.0, 0.0)
-    uav_start: tuple[float, float, float] = (3.0, 0.0, 1.5)   # x, y, altitude
+    uav_start: tuple[float, float, float] = (3.0, 0.0, 2.0)   # x, y, altitude
     start_jitter: float = 0.3            # uniform +- on start x/y at reset (m)
     # sensors
     uav_forward_range: float = 10.0
