@@ -12,7 +12,6 @@ import logging
 import multiprocessing as mp
 import queue
 import signal
-import sys
 import time
 from typing import Any
 
@@ -139,6 +138,10 @@ class LocalTrainer:
                 p.join(timeout=5)
                 if p.is_alive():
                     p.terminate()
+            # weights nobody will read must not hold the interpreter at exit
+            for q in (*self.weights_qs, self.results_q):
+                q.cancel_join_thread()
+                q.close()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
             self.progress.close()

@@ -130,7 +130,6 @@ class LearnerService:
         self._stop.set()
 
     def run(self, max_wall_s: float | None = None) -> None:
-        import zenoh
         from minesar.wire.session import declare_publisher, open_session
         old = (signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal))
         session = open_session(self.zcfg)

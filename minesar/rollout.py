@@ -50,28 +50,47 @@ class Segment:
         if self.agent not in ACTION_SPECS:
             raise ValueError(f"segment: unknown agent {self.agent!r}")
         t = len(self)
-        d = OBS_DIM[self.agent]
-        spec = ACTION_SPECS[self.agent]
-        want = {
-            "obs": ((t, d), np.float32),
-            "next_obs": ((t, d), np.float32),
-            "logp": ((t,), np.float32),
-            "rewards": ((t,), np.float32),
-            "terminated": ((t,), np.bool_),
-            "truncated": ((t,), np.bool_),
-            "actions": (((t, spec.dim), np.float32) if spec.is_continuous else ((t,), np.int64)),
-        }
-        for name, (shape, dtype) in want.items():
-            arr = getattr(self, name)
-            if not isinstance(arr, np.ndarray):
-                raise ValueError(f"segment[{self.agent}].{name}: not an array")
-            if arr.shape != shape:
-                raise ValueError(f"segment[{self.agent}].{name}: shape {arr.shape}, want {shape}")
-            if arr.dtype != dtype:
-                raise ValueError(f"segment[{self.agent}].{name}: dtype {arr.dtype}, want {np.dtype(dtype)}")
-            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-                raise ValueError(f"segment[{self.agent}].{name}: non-finite values")
-        if not spec.is_continuous and t and (self.actions.min() < 0 or self.actions.max() >= spec.dim):
-            raise ValueError(f"segment[{self.agent}].actions: outside 0..{spec.dim - 1}")
         if t == 0:
             raise ValueError(f"segment[{self.agent}]: empty")
+        problem = check_arrays(self.agent, {n: getattr(self, n) for n in SEGMENT_ARRAYS}, t)
+        if problem is not None:
+            raise ValueError(f"segment[{self.agent}].{problem[1]}: {problem[2]}")
+
+
+SEGMENT_ARRAYS = ("obs", "actions", "logp", "rewards", "terminated", "truncated", "next_obs")
+
+
+def array_spec(agent: str, t: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    """(shape, dtype) of each array of a T-step segment of ``agent``: the one definition the
+    in-process path and the wire both check against."""
+    d = OBS_DIM[agent]
+    spec = ACTION_SPECS[agent]
+    return {
+        "obs": ((t, d), np.float32),
+        "next_obs": ((t, d), np.float32),
+        "logp": ((t,), np.float32),
+        "rewards": ((t,), np.float32),
+        "terminated": ((t,), np.bool_),
+        "truncated": ((t,), np.bool_),
+        "actions": (((t, spec.dim), np.float32) if spec.is_continuous else ((t,), np.int64)),
+    }
+
+
+def check_arrays(agent: str, arrays: dict, t: int) -> tuple[str, str, str] | None:
+    """The first problem as (reason, array name, detail), or None. Reasons: type, dtype,
+    shape, nonfinite, value (the wire's drop counters use them)."""
+    for name, (shape, dtype) in array_spec(agent, t).items():
+        a = arrays[name]
+        if not isinstance(a, np.ndarray):
+            return ("type", name, "not an array")
+        if a.dtype != dtype:
+            return ("dtype", name, f"dtype {a.dtype}, want {np.dtype(dtype)}")
+        if a.shape != shape:
+            return ("shape", name, f"shape {a.shape}, want {shape}")
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            return ("nonfinite", name, "non-finite values")
+    spec = ACTION_SPECS[agent]
+    acts = arrays["actions"]
+    if not spec.is_continuous and t and (acts.min() < 0 or acts.max() >= spec.dim):
+        return ("value", "actions", f"outside 0..{spec.dim - 1}")
+    return None

@@ -133,7 +133,7 @@ def test_killed_actor_is_noticed_training_goes_on_and_it_rejoins(system):
     os.kill(actors[0], signal.SIGKILL)
     v_kill = system.metrics()[-1]["version"]
     # liveliness notices the death, training goes on, the supervisor restarts it and it rejoins
-    m = system.wait(lambda m: m[-1]["version"] >= v_kill + 3 and m[-1]["actors_alive"] == 2, what="rejoin")
+    system.wait(lambda m: m[-1]["version"] >= v_kill + 3 and m[-1]["actors_alive"] == 2, what="rejoin")
     learner_log = (system.tmp / "learner.log").read_text()
     assert " left" in learner_log
     log = (system.tmp / "actors.log").read_text()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from minesar.sim.env import make_env
-from minesar.sim.layout import Obstacle, load_layout
+from minesar.sim.layout import load_layout
 from minesar.sim.spec import UAV_OBS_SLICES, UGV_OBS_SLICES, UGV_BEAM_ANGLES_DEG
 from minesar.sim.world import MineWorld
 

@@ -72,7 +72,7 @@ class ScriptedUAVPilot:
         self.follower = _PathFollower(path, lookahead=1.5)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        env, u = self.env, self.env.uav
+        u = self.env.uav
         self._detect(obs)
         if self.follower is None:
             self._replan(u.x, u.y, self.goals[0])
@@ -93,7 +93,7 @@ class ScriptedUAVPilot:
         flags = obs[UAV_OBS_SLICES["down_victim"]]
         if not flags.any():
             return
-        env, u, L = self.env, self.env.uav, self.env.layout
+        u, L = self.env.uav, self.env.layout
         ranges = obs[UAV_OBS_SLICES["down_ranges"]]
         tilt = math.radians(L.down_beam_tilt_deg)
         pts = []
@@ -145,7 +145,7 @@ class ScriptedUGVFollower:
         self.follower: _PathFollower | None = None
 
     def act(self, obs: np.ndarray) -> int:
-        env, g, u = self.env, self.env.ugv, self.env.uav
+        g, u = self.env.ugv, self.env.uav
         # the UAV's position comes from what the UGV observes: its own pose + the relative vector
         if self.follower is None or self.k % self.replan_every == 0:
             path = self.planner.plan((g.x, g.y), (u.x, u.y))

@@ -28,8 +28,8 @@ from typing import Any, Mapping
 import msgpack
 import numpy as np
 
-from minesar.rollout import EpisodeStat, Segment
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
+from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
+from minesar.sim.spec import AGENTS, OBS_DIM
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
 from minesar.wire.topics import validate_actor_id, validate_agent, validate_run_id
@@ -49,7 +49,7 @@ MAX_EXTRA = 64             # entries of status "extra"
 STAGES: tuple[int, ...] = (1, 2)
 _INT_MAX = 2**63 - 1
 
-TRAJ_ARRAYS: tuple[str, ...] = ("obs", "actions", "logp", "rewards", "terminated", "truncated", "next_obs")
+TRAJ_ARRAYS: tuple[str, ...] = SEGMENT_ARRAYS
 _EPISODE_KEYS: tuple[str, ...] = ("agent", "ret", "length", "arrived", "collided", "timeout", "success")
 _KEYS = {
     "traj": frozenset(("v", "kind", "run_id", "actor_id", "agent", "policy_version", "stage", "arrays", "episodes")),
@@ -217,34 +217,16 @@ def _check_segment_arrays(agent: str, arrs: Mapping[str, Any], max_t: int) -> in
         if not isinstance(arrs[name], np.ndarray):
             raise WireError("type", f"traj[{agent}].{name}: not an array")
     d = OBS_DIM[agent]
-    spec = ACTION_SPECS[agent]
     obs = arrs["obs"]
     if obs.ndim != 2 or obs.shape[1] != d:
         raise WireError("shape", f"traj[{agent}].obs: shape {obs.shape}, want (T, {d})")
     t = int(obs.shape[0])
     if not 1 <= t <= max_t:
         raise WireError("length", f"traj[{agent}]: T={t} outside 1..{max_t}")
-    want = {
-        "obs": ((t, d), np.float32),
-        "next_obs": ((t, d), np.float32),
-        "logp": ((t,), np.float32),
-        "rewards": ((t,), np.float32),
-        "terminated": ((t,), np.bool_),
-        "truncated": ((t,), np.bool_),
-        "actions": (((t, spec.dim), np.float32) if spec.is_continuous else ((t,), np.int64)),
-    }
-    for name in TRAJ_ARRAYS:
-        shape, dtype = want[name]
-        a = arrs[name]
-        if a.dtype != dtype:
-            raise WireError("dtype", f"traj[{agent}].{name}: dtype {a.dtype}, want {np.dtype(dtype)}")
-        if a.shape != shape:
-            raise WireError("shape", f"traj[{agent}].{name}: shape {a.shape}, want {shape}")
-        if not is_finite(a):
-            raise WireError("nonfinite", f"traj[{agent}].{name}: non-finite values")
-    acts = arrs["actions"]
-    if not spec.is_continuous and (acts.min() < 0 or acts.max() >= spec.dim):
-        raise WireError("value", f"traj[{agent}].actions: outside 0..{spec.dim - 1}")
+    problem = check_arrays(agent, dict(arrs), t)
+    if problem is not None:
+        reason, name, detail = problem
+        raise WireError(reason, f"traj[{agent}].{name}: {detail}")
     return t
 
 
@@ -317,12 +299,7 @@ def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | No
     if len(eps_raw) > t:
         raise WireError("too_large", f"traj: {len(eps_raw)} episodes in {t} steps")
     eps = [_episode_from(e, i) for i, e in enumerate(eps_raw)]
-    seg = Segment(agent=ag, policy_version=pv, stage=stage, episodes=eps, **arrs)
-    try:
-        seg.validate()
-    except ValueError as e:  # backstop: the checks above should already cover it
-        raise WireError("value", str(e)) from None
-    return aid, seg
+    return aid, Segment(agent=ag, policy_version=pv, stage=stage, episodes=eps, **arrs)
 
 
 # --------------------------------------------------------------------------- weights
