@@ -13,7 +13,7 @@ import multiprocessing as mp
 import queue
 import signal
 import time
-from typing import Any
+from typing import Any, Callable
 
 from learner.config import TrainerConfig
 from learner.core import LearnerCore
@@ -101,8 +101,10 @@ class LocalTrainer:
     def _on_signal(self, signum, frame) -> None:  # noqa: ARG002
         self._interrupted = True
 
-    def run(self, max_wall_s: float | None = None) -> dict[str, Any]:
-        """Train until max_steps (or max_wall_s, or SIGINT/SIGTERM); always leaves a checkpoint."""
+    def run(self, max_wall_s: float | None = None,
+            until: Callable[[dict[str, Any]], bool] | None = None) -> dict[str, Any]:
+        """Train until max_steps (or max_wall_s, or ``until(metrics)`` is true after an update,
+        or SIGINT/SIGTERM); always leaves a checkpoint."""
         old_int = signal.signal(signal.SIGINT, self._on_signal)
         old_term = signal.signal(signal.SIGTERM, self._on_signal)
         core = self.core
@@ -131,6 +133,8 @@ class LocalTrainer:
                     last = core.update()
                     self._broadcast()
                     self.progress.update(last, alive=sum(p.is_alive() for p in self.procs))
+                    if until is not None and until(last):
+                        break
         finally:
             self.stop.set()
             core.save_checkpoint()

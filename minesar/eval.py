@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     lo, hi = res["ci95"]
-    what = "UGV reached the victim" if res["stage"] == 2 else "UAV reached the victim (stage-1 checkpoint)"
+    what = "UGV reached the victim" if res["stage"] == 2 else "UAV reached the victim (stage-1 task)"
     print(f"layout {res['layout']}, {res['episodes']} episodes, stage {res['stage']}")
     print(f"success rate     {res['success_rate']:.1%}  (95% CI {lo:.1%} .. {hi:.1%})  [{what}]")
     print(f"UAV arrival rate {res['uav_arrival_rate']:.1%}")

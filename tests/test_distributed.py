@@ -235,3 +235,24 @@ def test_wrong_credentials_are_refused(system, tmp_path):
     for line in m:
         seen |= set(line["per_actor_samples"]) | set(line["actors"])
     assert "good-0" in seen and "bad-0" not in seen
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI for test certificates")
+def test_mtls_from_the_command_line(system, tmp_path):
+    from test_zenoh_session import _make_pki
+    pki = _make_pki(tmp_path)
+    server = tmp_path / "server-tls.yaml"
+    server.write_text(f"root_ca: {pki['ca.pem']}\ncert: {pki['server.pem']}\nkey: {pki['server.key']}\nmtls: true\n")
+    client = tmp_path / "client-tls.yaml"
+    client.write_text(f"root_ca: {pki['ca.pem']}\ncert: {pki['client.pem']}\nkey: {pki['client.key']}\nmtls: true\n")
+    nocert = tmp_path / "nocert-tls.yaml"
+    nocert.write_text(f"root_ca: {pki['ca.pem']}\n")
+    system.ep = f"tls/localhost:{system.port}"
+    system.start_learner("--tls", str(server))
+    system.start_actors(1, "tlsok", "--tls", str(client))
+    system.start_actors(1, "nocert", "--tls", str(nocert), log="nocert.log")
+    m = system.wait(lambda m: len(m) >= 3, what="updates over mTLS")
+    seen = set()
+    for line in m:
+        seen |= set(line["per_actor_samples"]) | set(line["actors"])
+    assert "tlsok-0" in seen and "nocert-0" not in seen

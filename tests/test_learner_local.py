@@ -72,3 +72,37 @@ def test_wilson_interval():
     lo, hi = wilson_interval(891, 1000)
     assert 0.870 < lo < 0.872 and 0.908 < hi < 0.910
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_sigint_writes_a_final_checkpoint_and_resume_continues(tmp_path):
+    """Ctrl-C on `python -m learner --local`: clean exit, checkpoint on disk, --resume picks it up."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from learner.checkpoint import load_checkpoint
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("agents:\n  uav: {buffer_size: 256, batch_size: 128, num_epoch: 1, time_horizon: 32, hidden_units: 32}\n"
+                   "  ugv: {buffer_size: 256, batch_size: 128, num_epoch: 1, time_horizon: 32, hidden_units: 32}\n")
+    args = [sys.executable, "-m", "learner", "--local", "--envs", "2", "--workers", "1", "--config", str(cfg),
+            "--run-id", "sig", "--runs-dir", str(tmp_path / "runs"), "--quiet"]
+    metrics = tmp_path / "runs" / "sig" / "metrics.jsonl"
+    p = subprocess.Popen(args, cwd=root)
+    t = time.monotonic()
+    while time.monotonic() - t < 90 and (not metrics.exists() or len(metrics.read_text().splitlines()) < 2):
+        time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    assert p.wait(timeout=60) == 0
+    ck = load_checkpoint(tmp_path / "runs" / "sig" / "checkpoints" / "latest.pt")
+    done = ck["counters"]["env_steps"]
+    n_lines = len(metrics.read_text().splitlines())
+    assert done >= 512 and ck["counters"]["updates"] == n_lines
+    # resume and run a little further
+    p = subprocess.Popen(args + ["--resume", "--max-steps", str(done + 512)], cwd=root)
+    assert p.wait(timeout=120) == 0
+    lines = [json.loads(x) for x in metrics.read_text().splitlines()]
+    assert len(lines) > n_lines and lines[n_lines]["version"] == n_lines + 1 and lines[-1]["env_steps"] >= done + 512
