@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--num-actors", type=int, default=2, help="actor processes (default: %(default)s)")
     ap.add_argument("--envs-per-actor", type=int, default=8, help="envs per actor (default: %(default)s)")
     ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    ap.add_argument("--randomize-layout", action="store_true",
+                    help="a new seeded random layout every episode (domain randomisation)")
     ap.add_argument("--horizon", type=int, default=64, help="steps per segment (default: %(default)s)")
     ap.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX-0..N-1 (default: host name)")
     ap.add_argument("--seed", type=int, default=None, help="base seed (default: from the actor id)")
@@ -68,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ctx = spawn_context()
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
-                         auth=args.auth, tls=args.tls, status_every_s=args.status_every)
+                         auth=args.auth, tls=args.tls, status_every_s=args.status_every,
+                         env_overrides={"randomize_layout": True} if args.randomize_layout else {})
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)
     restarts = [0] * len(opts)

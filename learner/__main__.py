@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--envs", type=int, default=16, help="total envs (default: %(default)s)")
     g.add_argument("--workers", type=int, default=2, help="worker processes (default: %(default)s)")
     g.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    g.add_argument("--randomize-layout", action="store_true",
+                   help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
     s = ap.add_argument_group("learner service (Zenoh)")
     s.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to listen on (default: %(default)s)")
     s.add_argument("--auth", default=None, help="YAML with user/password (or a dictionary file) that actors must present")
@@ -100,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.local:
             from learner.local import LocalTrainer
             runner = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
-                                  quiet=args.quiet)
+                                  quiet=args.quiet,
+                                  env_overrides={"randomize_layout": True} if args.randomize_layout else None)
         else:
             from learner.service import LearnerService, ServiceOptions
             runner = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,

@@ -164,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
     lo, hi = res["ci95"]
     what = "UGV reached the victim" if res["stage"] == 2 else "UAV reached the victim (stage-1 task)"
     print(f"layout {res['layout']}, {res['episodes']} episodes, stage {res['stage']}")
@@ -172,8 +174,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"collision rate   {res['collision_rate']:.1%}")
     print(f"timeout rate     {res['timeout_rate']:.1%}")
     print(f"mean episode     {res['mean_episode_s']:.1f} s   ({res['wall_s']:.0f} s wall)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
     return 0
 
 

@@ -27,6 +27,7 @@ def load(run: Path, agent: str) -> dict[str, np.ndarray]:
         "wall": np.array([r["wall_s"] for r in keep], float),
         "ret": np.array([r[f"{agent}/mean_return"] for r in keep], float),
         "arr": np.array([r[f"{agent}/arrival_rate"] for r in keep], float),
+        "stage2": next(((r["env_steps"], r["wall_s"]) for r in rows if r.get("stage") == 2), None),
     }
 
 
@@ -52,12 +53,20 @@ def main() -> int:
     import matplotlib.pyplot as plt
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     colors = ["#e377c2", "black", "tab:blue", "tab:green"]  # the paper: pink with ICM, black without
+    marked = False
     for i, spec in enumerate(args.run):
         path, _, label = spec.partition(":")
         d = load(Path(path), args.agent)
         x = d["steps"] if args.x == "steps" else d["wall"] / 60.0
         a1.plot(x, smooth(d["ret"], args.smooth), color=colors[i % len(colors)], label=label or path)
         a2.plot(x, smooth(d["arr"], args.smooth), color=colors[i % len(colors)], label=label or path)
+        if d["stage2"] is not None:  # Algorithm 1 promoted the run: mark where stage 2 began
+            sx = d["stage2"][0] if args.x == "steps" else d["stage2"][1] / 60.0
+            for ax in (a1, a2):
+                ax.axvline(sx, color=colors[i % len(colors)], linestyle=":", linewidth=1.0)
+            marked = True
+    if marked:
+        a1.set_title("dotted: stage 2 begins (Algorithm 1)", fontsize=9)
     a1.set_ylabel(f"{args.agent.upper()} mean episode return")
     a1.legend()
     a1.grid(alpha=0.3)

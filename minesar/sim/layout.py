@@ -328,6 +328,7 @@ def generate_obstacles(layout: Layout, gen: ObstacleGenerator) -> tuple[Obstacle
 
 def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, float] = (7.0, 15.0),
                   fork_angle: tuple[float, float] = (35.0, 70.0), target_angle: tuple[float, float] = (0.0, 12.0),
+                  victim_distance: tuple[float, float] = (5.5, 9.0),
                   pillars: tuple[int, int] = (2, 6), rocks: tuple[int, int] = (2, 6)) -> Layout:
     """A seeded random layout for domain randomisation (the paper's future work)."""
     rng = np.random.default_rng(seed)
@@ -339,8 +340,9 @@ def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, 
     need = max((bw / 2) / math.tan(p0), (w / 2 - bw / 2 * math.cos(p0)) / math.sin(p0)) + 2.0
     gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
                             rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
-    lay = dataclasses.replace(base, name=f"random-{seed}", tunnel_width=w, fork_angle_deg=fa,
-                              branch_length=max(base.branch_length, need + base.victim_distance),
+    vd = float(rng.uniform(*victim_distance))
+    lay = dataclasses.replace(base, name=f"random-{seed}", tunnel_width=w, fork_angle_deg=fa, victim_distance=vd,
+                              branch_length=max(base.branch_length, need + vd),
                               target_angle_deg=float(rng.uniform(*target_angle)), obstacles=(), generator=gen)
     lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
     return validate(lay)
