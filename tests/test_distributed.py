@@ -83,6 +83,13 @@ class System:
                          if (self.tmp / f).exists())
         raise AssertionError(f"timed out waiting for {what}\n{logs}")
 
+    def seen_actors(self, lines: list[dict], alive_too: bool = True) -> set[str]:
+        """Every actor the learner counted samples from (and, with alive_too, saw alive)."""
+        seen: set[str] = set()
+        for line in lines:
+            seen |= set(line["per_actor_samples"]) | (set(line["actors"]) if alive_too else set())
+        return seen
+
     def stop(self):
         for p in self.procs:
             if p.poll() is None:
@@ -108,10 +115,7 @@ def test_end_to_end_two_actors_and_stage_switch(tmp_path):
         sysm.start_actors(2, "e2e")
         m = sysm.wait(lambda m: len(m) >= 6 and m[-1]["stage"] == 2 and m[-1]["ugv_steps"] > 0, what="stage 2 updates")
         # both actors' samples reached the learner
-        seen = set()
-        for line in m:
-            seen |= set(line["per_actor_samples"])
-        assert {"e2e-0", "e2e-1"} <= seen
+        assert {"e2e-0", "e2e-1"} <= sysm.seen_actors(m, alive_too=False)
         assert m[-1]["actors_alive"] == 2
         # versions advance and every actor follows them (from its status messages)
         m = sysm.wait(lambda m: all(st["policy_version"] >= 3 for st in m[-1]["actor_status"].values())
@@ -230,10 +234,7 @@ def test_wrong_credentials_are_refused(system, tmp_path):
     system.start_learner("--auth", str(users))
     system.start_actors(1, "good", "--auth", str(good))
     system.start_actors(1, "bad", "--auth", str(bad), log="bad.log")
-    m = system.wait(lambda m: len(m) >= 3, what="updates from the good actor")
-    seen = set()
-    for line in m:
-        seen |= set(line["per_actor_samples"]) | set(line["actors"])
+    seen = system.seen_actors(system.wait(lambda m: len(m) >= 3, what="updates from the good actor"))
     assert "good-0" in seen and "bad-0" not in seen
 
 
@@ -251,8 +252,5 @@ def test_mtls_from_the_command_line(system, tmp_path):
     system.start_learner("--tls", str(server))
     system.start_actors(1, "tlsok", "--tls", str(client))
     system.start_actors(1, "nocert", "--tls", str(nocert), log="nocert.log")
-    m = system.wait(lambda m: len(m) >= 3, what="updates over mTLS")
-    seen = set()
-    for line in m:
-        seen |= set(line["per_actor_samples"]) | set(line["actors"])
+    seen = system.seen_actors(system.wait(lambda m: len(m) >= 3, what="updates over mTLS"))
     assert "tlsok-0" in seen and "nocert-0" not in seen
