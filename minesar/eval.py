@@ -70,13 +70,13 @@ def run_policy_episode(env, policies: dict[str, Policy], seed: int, options: dic
 
 
 def _episodes(args: tuple) -> list[dict[str, Any]]:
-    path, layout, stage, seeds, lockstep = args
+    path, layout, stage, seeds, lockstep, randomize = args
     import torch
     torch.set_num_threads(1)
     from minesar.sim import make_env
     policies, _ = load_agents(path)
     out: list[dict[str, Any]] = []
-    envs = [make_env(layout, stage=stage) for _ in range(min(lockstep, len(seeds)))]
+    envs = [make_env(layout, stage=stage, randomize_layout=randomize) for _ in range(min(lockstep, len(seeds)))]
     queue = list(seeds)
     obs: list[dict | None] = [None] * len(envs)
     for i, env in enumerate(envs):
@@ -113,7 +113,7 @@ def _episodes(args: tuple) -> list[dict[str, Any]]:
 
 
 def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
-             seed: int = 0, stage: int | None = None) -> dict[str, Any]:
+             seed: int = 0, stage: int | None = None, randomize_layout: bool = False) -> dict[str, Any]:
     policies, trained_stage = load_agents(checkpoint)
     stage = stage or trained_stage
     if stage == 2 and "ugv" not in policies:
@@ -121,7 +121,7 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     seeds = [seed + i for i in range(episodes)]
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     t = time.perf_counter()
-    jobs = [(str(checkpoint), layout, stage, c, 16) for c in chunks]
+    jobs = [(str(checkpoint), layout, stage, c, 16, randomize_layout) for c in chunks]
     if workers > 1:
         with mp.get_context("spawn").Pool(len(jobs)) as pool:
             results = [r for part in pool.map(_episodes, jobs) for r in part]
@@ -131,7 +131,8 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     k = sum(r["success"] for r in results)
     lo, hi = wilson_interval(k, n)
     return {
-        "checkpoint": str(checkpoint), "layout": layout, "stage": stage, "episodes": n, "seed": seed,
+        "checkpoint": str(checkpoint), "layout": "random" if randomize_layout else layout, "stage": stage,
+        "episodes": n, "seed": seed,
         "success_rate": k / n, "ci95": [lo, hi],
         "uav_arrival_rate": sum(r["uav_arrived"] for r in results) / n,
         "collision_rate": sum(r["collided"] for r in results) / n,
@@ -152,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")
     ap.add_argument("--stage", type=int, choices=(1, 2), default=None,
                     help="evaluate as this stage (default: the checkpoint's)")
+    ap.add_argument("--randomize-layout", action="store_true",
+                    help="a new random layout every episode (seeded by the episode seed)")
     ap.add_argument("--json", default=None, help="also write the result as one JSON object")
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
@@ -160,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from minesar.sim import load_layout
         load_layout(args.layout)
-        res = evaluate(args.checkpoint, args.layout, args.episodes, args.workers, args.seed, args.stage)
+        res = evaluate(args.checkpoint, args.layout, args.episodes, args.workers, args.seed, args.stage,
+                       args.randomize_layout)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
