@@ -33,7 +33,6 @@ class WorldCounters:
     """How many pymunk queries the world made: the benchmark's floor replays as many."""
 
     segment_queries: int = 0
-    point_queries: int = 0
 
 
 class MineWorld:
@@ -44,7 +43,7 @@ class MineWorld:
         self.heights: dict[pymunk.Shape, float] = {}
         self.counters = WorldCounters()
         body = self.space.static_body
-        pts = layout.outline()
+        pts = self.outline = layout.outline()
         r = layout.wall_thickness / 2.0
         self.walls: list[pymunk.Segment] = []
         for a, b in zip(pts, pts[1:] + pts[:1]):
@@ -187,7 +186,7 @@ class MineWorld:
 
     def inside(self, x: float, y: float) -> bool:
         """Point in the free-space outline (used to validate start poses and by tests)."""
-        pts = self.layout.outline()
+        pts = self.outline
         inside = False
         j = len(pts) - 1
         for i in range(len(pts)):
