@@ -31,6 +31,7 @@ class ActorOptions:
     auth: str | None = None     # one-line "user:password" file
     tls: str | None = None      # YAML: root_ca, cert, key, mtls
     status_every_s: float = 5.0
+    connect_check_s: float = 3.0  # say "no session with ..." after this long without a transport
     env_overrides: dict[str, Any] = field(default_factory=dict)
 
 
@@ -43,13 +44,17 @@ class Actor:
         self.version = -1
         self.published = 0
         self.bad_weights = 0
+        self.bad_weights_by_reason: dict[str, int] = {}
 
     def _on_weights(self, sample) -> None:
         with self._lock:
             self._pending = sample.payload.to_bytes()
 
     def _adopt(self, col) -> bool:
-        """Install the newest weights received, if any; a bad message is dropped and counted."""
+        """Install the newest weights received, if any. A message that fails the wire check,
+        or that the policies still refuse, is dropped and counted (``bad_weights``, sent in
+        every status); the actor keeps the policy it has and goes on."""
+        from minesar.nn.policy import Policy
         from minesar.weights import policies_from_message
         from minesar.wire import WireError, decode_weights
         with self._lock:
@@ -59,15 +64,28 @@ class Actor:
         try:
             msg = decode_weights(data, self.opts.run_id)
         except WireError as e:
-            self.bad_weights += 1
-            log.warning("%s: dropped a bad weights message (%s)", self.opts.actor_id, e)
+            self._drop_weights(e.reason, str(e))
             return False
         if msg.version == self.version and msg.stage == col.stage:
             return False
+        states = policies_from_message(msg)
+        try:
+            # build every policy aside first: a refusal must not leave some agents replaced
+            for agent, st in states.items():
+                Policy.from_state(st, agent, source=f"weights v{msg.version}[{agent}]")
+        except Exception as e:  # noqa: BLE001 - whatever the policy refuses, this actor goes on
+            self._drop_weights("install", f"{type(e).__name__}: {str(e)[:200]}")
+            return False
         # any other version is adopted: after a learner restart from a checkpoint it may be lower
-        col.set_weights(policies_from_message(msg), msg.version, msg.stage)
+        col.set_weights(states, msg.version, msg.stage)
         self.version = msg.version
         return True
+
+    def _drop_weights(self, reason: str, detail: str) -> None:
+        self.bad_weights += 1
+        self.bad_weights_by_reason[reason] = self.bad_weights_by_reason.get(reason, 0) + 1
+        log.warning("%s: dropped a weights message (%s), keeping policy version %d (%d dropped so far)",
+                    self.opts.actor_id, detail, self.version, self.bad_weights)
 
     def run(self) -> None:
         import torch
@@ -75,7 +93,7 @@ class Actor:
         from minesar.collector import Collector
         from minesar.wire import encode_segment, encode_status
         from minesar.wire.security import zenoh_config
-        from minesar.wire.session import declare_publisher, get_latest, open_session
+        from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
         from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
         o = self.opts
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
@@ -87,16 +105,23 @@ class Actor:
             status_pub = declare_publisher(session, stats_key(o.run_id, o.actor_id), reliable=False)
             col = Collector(o.layout, num_envs=o.envs, stage=1, seed=o.seed, env_overrides=o.env_overrides)
             # the latest weights, from the queryable; wait for a learner if there is none yet
+            where = ",".join(o.connect)
             while not self.stop.is_set() and self.version < 0:
+                if not wait_connected(session, timeout=o.connect_check_s):
+                    # zenoh keeps retrying by itself; say why nothing happens instead of waiting silently
+                    log.warning("%s: no session with %s: unreachable or credentials refused (retrying)",
+                                o.actor_id, where)
+                    continue
                 data = get_latest(session, weights_key(o.run_id), timeout=2.0)
                 if data is not None:
                     with self._lock:
                         if self._pending is None:
                             self._pending = data
                 if not self._adopt(col) and self.version < 0:
-                    log.info("%s: waiting for the learner at %s", o.actor_id, ",".join(o.connect))
+                    log.info("%s: connected to %s, waiting for the learner's weights", o.actor_id, where)
                     time.sleep(1.0)
-            log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
+            if self.version >= 0:
+                log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
             last_status = time.monotonic()
             t0, steps0 = time.monotonic(), col.env_steps
             while not self.stop.is_set():
@@ -113,7 +138,8 @@ class Actor:
                 if now - last_status >= o.status_every_s:
                     sps = (col.env_steps - steps0) / max(1e-9, now - t0)
                     status_pub.put(encode_status(o.run_id, o.actor_id, env_steps=col.env_steps,
-                                                 episodes=len(stats), sps=sps, policy_version=self.version))
+                                                 episodes=len(stats), sps=sps, policy_version=self.version,
+                                                 extra={"bad_weights": self.bad_weights}))
                     last_status = now
         finally:
             try:

@@ -94,7 +94,8 @@ class LearnerService:
             self.drops.record(e, sender=str(sample.key_expr).rsplit("/", 1)[-1])
             return
         with self._lock:
-            self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version}
+            self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
+                                        "bad_weights": int(st.extra.get("bad_weights", 0))}
 
     def _on_query(self, query) -> None:
         data = self._latest
@@ -184,4 +185,6 @@ class LearnerService:
             status = dict(self.status)
         return {"actors_alive": len(alive), "actors": alive, "dropped": self.drops.snapshot(),
                 "dropped_invalid_total": self.drops.total, "ingest_queue": self.q.qsize(),
-                "backpressure_waits": self.backpressure_waits, "actor_status": status}
+                "backpressure_waits": self.backpressure_waits, "actor_status": status,
+                # weights messages the actors dropped (their own count, from their last status)
+                "actor_bad_weights_total": sum(int(st.get("bad_weights", 0)) for st in status.values())}

@@ -99,3 +99,39 @@ def test_errors_name_the_problem(tmp_path):
     with pytest.raises(ValueError, match="obs shape"):
         load_policy(path, "uav").act(np.zeros(5, np.float32))
     assert to_safe(np.float64(2.0)) == 2.0
+
+
+@pytest.mark.parametrize("agent", ["uav", "ugv"])
+@pytest.mark.parametrize("hidden,layers", [(32, 2), (7, 1), (16, 4)])
+def test_wire_net_layout_is_the_network(agent, hidden, layers):
+    """minesar.wire checks weights against net_layout without torch; it must be ActorCritic's."""
+    from minesar.wire.messages import net_layout
+    model = ActorCritic(OBS_DIM[agent], ACTION_SPECS[agent], hidden=hidden, layers=layers)
+    want = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    assert net_layout(agent, model.net_kwargs) == want
+    assert all(v.dtype == torch.float32 for v in model.state_dict().values())
+
+
+def test_refused_state_dict_leaves_the_policy_untouched():
+    model, rms = model_and_stats("uav")
+    pol = Policy("uav", model, rms)
+    before = {k: v.clone() for k, v in pol.model.state_dict().items()}
+    from minesar.nn.policy import make_policy_state
+    other, _ = model_and_stats("uav")
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(1.0)
+    st = make_policy_state("uav", other, rms)
+    st["state_dict"]["policy_head.weight"] = np.zeros((4, 31), np.float32)  # one wrong, the rest would fit
+    with pytest.raises(ValueError, match="policy_head.weight has shape"):
+        pol.load_state(st, "test")
+    st = make_policy_state("uav", other, rms)
+    st["state_dict"]["extra.weight"] = np.zeros(3, np.float32)
+    with pytest.raises(ValueError, match="unexpected"):
+        pol.load_state(st, "test")
+    st = make_policy_state("uav", other, rms)
+    st["state_dict"]["log_std"] = st["state_dict"]["log_std"].astype(np.float64)
+    with pytest.raises(ValueError, match="dtype"):
+        pol.load_state(st, "test")
+    for k, v in pol.model.state_dict().items():
+        assert torch.equal(v, before[k]), k

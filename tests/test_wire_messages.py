@@ -60,18 +60,21 @@ def make_segment(agent: str = "uav", t: int = 6, seed: int = 0) -> Segment:
     )
 
 
+def net_kwargs_for(agent: str, hidden: int = 16, layers: int = 2) -> dict:
+    spec = ACTION_SPECS[agent]
+    return {"obs_dim": OBS_DIM[agent], "action_kind": spec.kind, "action_dim": spec.dim, "hidden": hidden,
+            "layers": layers, "norm_clip": 5.0}
+
+
 def make_agents(seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     out = {}
     for agent in AGENTS:
         d = OBS_DIM[agent]
+        kw = net_kwargs_for(agent)
         out[agent] = AgentWeights(
-            net={"trunk.0.weight": rng.standard_normal((16, d)).astype(np.float32),
-                 "trunk.0.bias": rng.standard_normal(16).astype(np.float32),
-                 "log_std": rng.standard_normal(4).astype(np.float64),
-                 "bn.num_batches_tracked": np.array(3, dtype=np.int64)},
-            net_kwargs={"hidden": [16, 16], "gated": True, "act": "tanh", "scale": 0.5, "none": None,
-                        "nested": {"a": 1}},
+            net={k: rng.standard_normal(shape).astype(np.float32) for k, shape in M.net_layout(agent, kw).items()},
+            net_kwargs=kw,
             obs_norm=ObsNorm(mean=rng.standard_normal(d), var=rng.random(d) + 0.1, count=123.0),
         )
     return out
@@ -135,11 +138,11 @@ def test_weights_round_trip_bit_identical():
 
 def test_weights_accepts_plain_maps_and_one_agent():
     w = make_agents()["uav"]
-    plain = {"uav": {"net": w.net, "net_kwargs": {"k": (1, 2)},
+    plain = {"uav": {"net": w.net, "net_kwargs": dict(w.net_kwargs),
                      "obs_norm": {"mean": w.obs_norm.mean, "var": w.obs_norm.var, "count": 5}}}
     msg = decode_weights(encode_weights(RUN, 0, 1, plain))
     assert list(msg.agents) == ["uav"]
-    assert msg.agents["uav"].net_kwargs == {"k": [1, 2]}  # tuples come back as lists
+    assert msg.agents["uav"].net_kwargs == w.net_kwargs
     assert msg.agents["uav"].obs_norm.count == 5.0
 
 
@@ -269,11 +272,11 @@ def test_reason_nonfinite():
     assert reason(decode_segment, mutate(traj_bytes(), lambda o: o["episodes"][0].update(ret=math.nan))) == "nonfinite"
     assert reason(decode_status, mutate(status_bytes(), lambda o: o.update(sps=math.inf))) == "nonfinite"
     w = make_agents()
-    w["ugv"].net["trunk.0.bias"][0] = np.nan
+    w["ugv"].net["trunk.gate.bias"][0] = np.nan
     assert reason(encode_weights, RUN, 1, 1, w) == "nonfinite"
     def nan_weight(o):
         a = o["agents"]["uav"]["net"]["log_std"]
-        a["data"] = np.full(4, np.nan, "<f8").tobytes()
+        a["data"] = np.full(4, np.nan, "<f4").tobytes()
     assert reason(decode_weights, mutate(encode_weights(RUN, 1, 1, make_agents()), nan_weight)) == "nonfinite"
     assert reason(decode_weights, mutate(encode_weights(RUN, 1, 1, make_agents()),
                                          lambda o: o["agents"]["uav"]["net_kwargs"].update(x=math.nan))) == "nonfinite"
@@ -492,3 +495,76 @@ def test_drop_counter_caps_senders_and_is_thread_safe():
     assert snap["total"] == 2000
     assert len(snap["by_sender"]) <= 5 and "<other>" in snap["by_sender"]
     assert sum(sum(v.values()) for v in snap["by_sender"].values()) == 2000
+
+
+# ---------------------------------------------------------------- weights against the declared network
+
+@pytest.mark.parametrize("agent", AGENTS)
+def test_weights_wrong_shape_is_refused_on_both_sides(agent):
+    w = make_agents()
+    w[agent].net["trunk.body.0.weight"] = np.zeros((16, 5), np.float32)  # finite, well-formed, wrong for the net
+    assert reason(encode_weights, RUN, 1, 1, w) == "shape"
+    good = encode_weights(RUN, 1, 1, make_agents())
+
+    def transpose(o):
+        a = o["agents"][agent]["net"]["policy_head.weight"]
+        a["shape"] = list(reversed(a["shape"]))  # same bytes, wrong shape
+    assert reason(decode_weights, mutate(good, transpose)) == "shape"
+
+
+def test_weights_missing_and_extra_tensors():
+    w = make_agents()
+    del w["uav"].net["value_head.bias"]
+    assert reason(encode_weights, RUN, 1, 1, w) == "missing_tensor"
+    good = encode_weights(RUN, 1, 1, make_agents())
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["ugv"]["net"].pop("trunk.gate.weight"))) \
+        == "missing_tensor"
+    extra = mutate(good, lambda o: o["agents"]["ugv"]["net"].update(
+        {"trunk.body.4.weight": o["agents"]["ugv"]["net"]["trunk.body.2.weight"]}))
+    assert reason(decode_weights, extra) == "unknown_tensor"
+    # a UGV (discrete) network carries no log_std
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["ugv"]["net"].update(
+        log_std=o["agents"]["uav"]["net"]["log_std"]))) == "unknown_tensor"
+
+
+def test_weights_wrong_dtype():
+    good = encode_weights(RUN, 1, 1, make_agents())
+
+    def f64(o):
+        a = o["agents"]["uav"]["net"]["log_std"]
+        a["dtype"], a["data"] = "float64", np.zeros(4, "<f8").tobytes()
+    assert reason(decode_weights, mutate(good, f64)) == "dtype"
+
+
+def test_weights_wrong_architecture():
+    good = encode_weights(RUN, 1, 1, make_agents())
+    # another agent's observation size or action space: the net could never serve this agent
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(obs_dim=33))) \
+        == "architecture"
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["ugv"]["net_kwargs"].update(
+        action_kind="continuous"))) == "architecture"
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["ugv"]["net_kwargs"].update(action_dim=4))) \
+        == "architecture"
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].pop("hidden"))) \
+        == "architecture"
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(gated=False))) \
+        == "architecture"
+    # a declared net bigger than the tensors sent (3 layers declared, 2 sent)
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(layers=3))) \
+        == "missing_tensor"
+    # hidden 32 declared, 16-wide tensors sent
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(hidden=32))) \
+        == "shape"
+    for bad in (0, M.MAX_HIDDEN + 1, True, 1.5):
+        assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(hidden=bad))) \
+            in ("value", "type")
+    assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(norm_clip=0.0))) \
+        == "value"
+
+
+def test_net_layout_counts_layers():
+    kw = net_kwargs_for("uav", hidden=8, layers=3)
+    lay = M.net_layout("uav", kw)
+    assert lay["trunk.body.4.weight"] == (8, 8) and lay["trunk.body.0.weight"] == (8, OBS_DIM["uav"])
+    assert "trunk.body.6.weight" not in lay and lay["log_std"] == (4,)
+    assert "log_std" not in M.net_layout("ugv", net_kwargs_for("ugv"))

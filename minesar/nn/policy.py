@@ -88,6 +88,29 @@ def _check_state(state: Mapping[str, Any], agent: str | None, source: str) -> st
     return got
 
 
+def check_state_dict(expected: Mapping[str, torch.Tensor], got: Any, source: str) -> None:
+    """Refuse a state_dict that is not exactly ``expected``'s tensors (names, shapes, dtypes).
+
+    ``torch.nn.Module.load_state_dict`` copies the tensors that fit before it raises about
+    the others, which would leave a half-replaced network; checking first keeps the old
+    weights intact when new ones are refused."""
+    if not isinstance(got, Mapping):
+        raise ValueError(f"{source}: state_dict is {type(got).__name__}, want a map of arrays")
+    missing = [k for k in expected if k not in got]
+    extra = [k for k in got if k not in expected]
+    if missing or extra:
+        raise ValueError(f"{source}: state_dict does not fit the network: missing {missing[:5]}, "
+                         f"unexpected {[str(k)[:40] for k in extra][:5]}")
+    for name, want in expected.items():
+        a = got[name]
+        shape = tuple(getattr(a, "shape", ()))
+        if shape != tuple(want.shape):
+            raise ValueError(f"{source}: {name} has shape {shape}, the network has {tuple(want.shape)}")
+        dt = a.dtype if isinstance(a, torch.Tensor) else torch.as_tensor(np.asarray(a)).dtype
+        if dt != want.dtype:
+            raise ValueError(f"{source}: {name} has dtype {dt}, the network has {want.dtype}")
+
+
 class Policy:
     """Normalise with the shipped stats, run the actor-critic, return env actions."""
 
@@ -125,6 +148,7 @@ class Policy:
         _check_state(state, self.agent, source)
         if dict(state["net_kwargs"]) != self.model.net_kwargs:
             raise ValueError(f"{source}: net_kwargs {state['net_kwargs']} differ from {self.model.net_kwargs}")
+        check_state_dict(self.model.state_dict(), state["state_dict"], source)
         tensors = {k: torch.as_tensor(np.asarray(v)) for k, v in state["state_dict"].items()}
         self.model.load_state_dict(tensors)
         self.normalizer.load_state_dict(state["normalizer"])

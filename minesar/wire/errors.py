@@ -23,6 +23,10 @@ REASONS: tuple[str, ...] = (
     "run_id",          # malformed run id, or not the run this receiver serves
     "actor_id",        # malformed actor id, or not the one named by the key
     "key",             # a Zenoh key expression that does not parse
+    "architecture",    # weights: declared network (net_kwargs) not the agent's, or unknown keys
+    "missing_tensor",  # weights: a tensor of the declared network is absent
+    "unknown_tensor",  # weights: a tensor the declared network does not have
+    "install",         # weights passed the wire check but the receiving policy refused them
 )
 
 

@@ -8,7 +8,10 @@ arrays travel as `minesar.wire.arrays` maps. Kinds:
   terminated, truncated, next_obs}, episodes[{agent, ret, length, arrived, collided,
   timeout, success}])
 - ``weights`` the learner's policy (run_id, version, stage, agents{agent: {net{name: array},
-  net_kwargs{json-able}, obs_norm{mean, var, count}}})
+  net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip]}, obs_norm{mean, var, count}}});
+  the net must be exactly the declared network (`net_layout`: every tensor's name, shape and
+  dtype float32, from net_kwargs and the agent's spaces), so a message that passes the wire
+  check always loads into a policy
 - ``status``  an actor's progress (run_id, actor_id, env_steps, episodes, sps,
   policy_version, time, extra{name: number})
 
@@ -29,7 +32,7 @@ import msgpack
 import numpy as np
 
 from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
-from minesar.sim.spec import AGENTS, OBS_DIM
+from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
 from minesar.wire.topics import validate_actor_id, validate_agent, validate_run_id
@@ -58,6 +61,12 @@ _KEYS = {
                          "policy_version", "time", "extra")),
 }
 _AGENT_W_KEYS = frozenset(("net", "net_kwargs", "obs_norm"))
+# The declared architecture (minesar.nn.networks.ActorCritic.net_kwargs + the normaliser's clip).
+_NET_KWARGS = frozenset(("obs_dim", "action_kind", "action_dim", "hidden", "layers"))
+_NET_KWARGS_OPTIONAL = frozenset(("norm_clip",))
+MAX_HIDDEN = 8192
+MAX_LAYERS = 16
+NET_DTYPE = np.float32
 _OBS_NORM_KEYS = frozenset(("mean", "var", "count"))
 
 
@@ -302,6 +311,83 @@ def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | No
     return aid, Segment(agent=ag, policy_version=pv, stage=stage, episodes=eps, **arrs)
 
 
+# --------------------------------------------------------------------------- architecture
+def check_net_kwargs(agent: str, kwargs: Any) -> dict[str, Any]:
+    """The declared architecture of ``agent``'s network, checked against the agent's spaces.
+
+    Keys ``obs_dim, action_kind, action_dim, hidden, layers`` (and optionally ``norm_clip``);
+    obs_dim and the action spec must be the agent's own (``minesar.sim.spec``), so weights
+    built for another agent or another observation layout never reach a policy.
+    """
+    what = f"weights[{agent}].net_kwargs"
+    if not isinstance(kwargs, Mapping):
+        raise WireError("type", f"{what}: not a map")
+    keys = set(kwargs)
+    missing = _NET_KWARGS - keys
+    if missing:
+        raise WireError("architecture", f"{what}: missing {sorted(missing)}")
+    extra = keys - _NET_KWARGS - _NET_KWARGS_OPTIONAL
+    if extra:
+        raise WireError("architecture", f"{what}: unknown {sorted(repr(x)[:40] for x in extra)[:5]}")
+    spec = ACTION_SPECS[agent]
+    out = dict(kwargs)
+    if _int(kwargs["obs_dim"], what + ".obs_dim") != OBS_DIM[agent]:
+        raise WireError("architecture", f"{what}.obs_dim: {kwargs['obs_dim']}, agent {agent!r} has {OBS_DIM[agent]}")
+    if kwargs["action_kind"] != spec.kind:
+        raise WireError("architecture", f"{what}.action_kind: {str(kwargs['action_kind'])[:20]!r}, "
+                                        f"agent {agent!r} has {spec.kind!r}")
+    if _int(kwargs["action_dim"], what + ".action_dim") != spec.dim:
+        raise WireError("architecture", f"{what}.action_dim: {kwargs['action_dim']}, agent {agent!r} has {spec.dim}")
+    out["hidden"] = _int(kwargs["hidden"], what + ".hidden", 1, MAX_HIDDEN)
+    out["layers"] = _int(kwargs["layers"], what + ".layers", 1, MAX_LAYERS)
+    if "norm_clip" in kwargs:
+        clip = _float(kwargs["norm_clip"], what + ".norm_clip")
+        if clip <= 0:
+            raise WireError("value", f"{what}.norm_clip: {clip} <= 0")
+    return out
+
+
+def net_layout(agent: str, net_kwargs: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """Every tensor name and shape of ``agent``'s ActorCritic for ``net_kwargs``
+    (mirrors ``minesar.nn.networks.ActorCritic``, without torch; a test keeps them equal)."""
+    kw = check_net_kwargs(agent, net_kwargs)
+    d, h, n_layers = int(kw["obs_dim"]), kw["hidden"], kw["layers"]
+    a = int(kw["action_dim"])
+    shapes: dict[str, tuple[int, ...]] = {}
+    if kw["action_kind"] == "continuous":
+        shapes["log_std"] = (a,)
+    shapes["trunk.gate.weight"] = (d, d)
+    shapes["trunk.gate.bias"] = (d,)
+    width = d
+    for i in range(n_layers):
+        shapes[f"trunk.body.{2 * i}.weight"] = (h, width)
+        shapes[f"trunk.body.{2 * i}.bias"] = (h,)
+        width = h
+    shapes["policy_head.weight"] = (a, h)
+    shapes["policy_head.bias"] = (a,)
+    shapes["value_head.weight"] = (2, h)
+    shapes["value_head.bias"] = (2,)
+    return shapes
+
+
+def check_net_tensors(agent: str, net: Mapping[str, np.ndarray], net_kwargs: Mapping[str, Any]) -> None:
+    """Exactly the tensors the declared network has: same names, shapes and dtype float32."""
+    what = f"weights[{agent}].net"
+    want = net_layout(agent, net_kwargs)
+    missing = [k for k in want if k not in net]
+    if missing:
+        raise WireError("missing_tensor", f"{what}: missing {missing[:5]}")
+    extra = [k for k in net if k not in want]
+    if extra:
+        raise WireError("unknown_tensor", f"{what}: not in the declared network {[k[:40] for k in extra][:5]}")
+    for name, shape in want.items():
+        a = net[name]
+        if tuple(a.shape) != shape:
+            raise WireError("shape", f"{what}[{name}]: shape {tuple(a.shape)}, the declared network has {shape}")
+        if a.dtype != NET_DTYPE:
+            raise WireError("dtype", f"{what}[{name}]: dtype {a.dtype}, want {np.dtype(NET_DTYPE)}")
+
+
 # --------------------------------------------------------------------------- weights
 def _check_jsonable(v: Any, what: str, depth: int = 0) -> Any:
     if depth > MAX_KWARGS_DEPTH:
@@ -328,7 +414,8 @@ def _check_jsonable(v: Any, what: str, depth: int = 0) -> Any:
     raise WireError("type", f"{what}: {type(v).__name__} is not json-able")
 
 
-def _check_agent_weights(agent: str, net: Mapping[str, np.ndarray], norm: ObsNorm) -> None:
+def _check_agent_weights(agent: str, net: Mapping[str, np.ndarray], norm: ObsNorm,
+                         net_kwargs: Mapping[str, Any]) -> None:
     what = f"weights[{agent}]"
     if len(net) > MAX_NET_TENSORS:
         raise WireError("too_large", f"{what}.net: {len(net)} tensors > {MAX_NET_TENSORS}")
@@ -336,6 +423,8 @@ def _check_agent_weights(agent: str, net: Mapping[str, np.ndarray], norm: ObsNor
         _name(name, f"{what}.net")
         if not isinstance(a, np.ndarray):
             raise WireError("type", f"{what}.net[{name}]: not an array")
+    check_net_tensors(agent, net, net_kwargs)
+    for name, a in net.items():
         if not is_finite(a):
             raise WireError("nonfinite", f"{what}.net[{name}]: non-finite values")
     d = OBS_DIM[agent]
@@ -388,12 +477,13 @@ def encode_weights(run_id: str, version: int, stage: int,
         mean = aw.obs_norm.mean if isinstance(aw.obs_norm.mean, np.ndarray) else np.asarray(aw.obs_norm.mean)
         var = aw.obs_norm.var if isinstance(aw.obs_norm.var, np.ndarray) else np.asarray(aw.obs_norm.var)
         norm = ObsNorm(mean, var, aw.obs_norm.count)
-        _check_agent_weights(agent, net, norm)
         if not isinstance(aw.net_kwargs, Mapping):
             raise WireError("type", f"weights[{agent}].net_kwargs: not a map")
+        kwargs = _check_jsonable(dict(aw.net_kwargs), f"weights[{agent}].net_kwargs")
+        _check_agent_weights(agent, net, norm, kwargs)
         out[agent] = {
             "net": {k: encode_array(a) for k, a in net.items()},
-            "net_kwargs": _check_jsonable(dict(aw.net_kwargs), f"weights[{agent}].net_kwargs"),
+            "net_kwargs": kwargs,
             "obs_norm": {"mean": encode_array(mean), "var": encode_array(var), "count": float(norm.count)},
         }
     obj = {"v": SCHEMA_VERSION, "kind": "weights", "run_id": run_id,
@@ -435,7 +525,7 @@ def decode_weights(data: bytes, run_id: str | None = None, *,
             var=decode_array(on["var"], what=f"{what}.obs_norm.var", max_bytes=limit),
             count=_float(on["count"], f"{what}.obs_norm.count", lo=0.0),
         )
-        _check_agent_weights(agent, net, norm)
+        _check_agent_weights(agent, net, norm, kwargs)
         agents[agent] = AgentWeights(net=net, net_kwargs=kwargs, obs_norm=norm)
     return WeightsMessage(run_id=rid, version=version, stage=stage, agents=agents)
 
