@@ -15,6 +15,11 @@ Episode rules (the paper leaves these open; decided here):
 - Every UAV action is packed into a MAVLink 2 SET_ATTITUDE_TARGET and decoded by the
   simulated autopilot before it reaches the dynamics (``mavlink=False`` bypasses the
   bytes, for measuring their cost only).
+- Besides policy actions, ``step`` takes what an autopilot executes, so the SITL vehicles
+  (``deploy.sitl``) drive this same env: for the UAV a ``RateThrustCommand`` already decoded
+  from a received SET_ATTITUDE_TARGET, for the UGV a ``UGVVelocity`` (body speed + yaw rate,
+  from SET_POSITION_TARGET_LOCAL_NED), and for either ``HOLD``: the autopilot holds position
+  (failsafe, HOLD mode), the vehicle does not move.
 """
 from __future__ import annotations
 
@@ -27,16 +32,33 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
-                                      action_to_command)
+                                      action_to_command, command_to_action)
 from minesar.sim.layout import Layout, load_layout, random_layout
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
-from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UAV_OBS_DIM,
-                              UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, UGV_OBS_DIM)
+from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
+                              UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
-from minesar.sim.ugv import UGVParams, UGVState, ugv_step
+from minesar.sim.ugv import UGVParams, UGVState, UGVVelocity, ugv_move, ugv_step
 from minesar.sim.world import MineWorld
 
 _RAD = math.pi / 180.0
+
+
+class _Hold:
+    """The autopilot holds position this step (HOLD mode or failsafe): no motion, no new action."""
+
+    _instance: "_Hold | None" = None
+
+    def __new__(cls) -> "_Hold":
+        if cls._instance is None:
+            cls._instance = super().__new__(cls)
+        return cls._instance
+
+    def __repr__(self) -> str:
+        return "HOLD"
+
+
+HOLD = _Hold()
 _FWD = tuple(a * _RAD for a in UAV_FORWARD_BEAM_ANGLES_DEG)
 _DOWN = tuple(a * _RAD for a in UAV_DOWN_BEAM_ANGLES_DEG)
 _UGV = tuple(a * _RAD for a in UGV_BEAM_ANGLES_DEG)
@@ -53,6 +75,14 @@ def _obs_space(agent: str) -> spaces.Box:
         low = [0.0] * n + [-big, -big] + [-1.0] + [-big, -big] + [-1.0, -1.0] + [0.0] * UGV_NUM_ACTIONS
         high = [1.0] * n + [big, big] + [1.0] + [big, big] + [1.0, 1.0] + [1.0] * UGV_NUM_ACTIONS
     return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+
+def _table_index(v: UGVVelocity, params: UGVParams, tol: float = 1e-3) -> int:
+    """The Table I action a velocity setpoint is (within ``tol``), else -1 (not one of them)."""
+    for i, (speed, turn) in enumerate(UGV_ACTIONS):
+        if abs(v.speed - speed * params.speed_scale) <= tol and abs(v.yaw_rate - turn * params.turn_rate) <= tol:
+            return i
+    return -1
 
 
 class MineEnv(ParallelEnv):
@@ -174,16 +204,25 @@ class MineEnv(ParallelEnv):
         for a in self.agents:
             if a not in actions:
                 raise ValueError(f"actions[{a!r}]: missing action for an active agent")
-        out = {}
+        out: dict[str, Any] = {}
         if "uav" in self.agents:
-            act = np.asarray(actions["uav"], dtype=np.float64)
-            if act.shape != (4,):
-                raise ValueError(f"actions['uav']: expected shape (4,), got {act.shape}")
-            if not np.all(np.isfinite(act)):
-                raise ValueError(f"actions['uav']: non-finite values {act.tolist()}")
-            out["uav"] = np.clip(act, -1.0, 1.0)
+            raw = actions["uav"]
+            if raw is HOLD or isinstance(raw, RateThrustCommand):
+                out["uav"] = raw
+            else:
+                act = np.asarray(raw, dtype=np.float64)
+                if act.shape != (4,):
+                    raise ValueError(f"actions['uav']: expected shape (4,), got {act.shape}")
+                if not np.all(np.isfinite(act)):
+                    raise ValueError(f"actions['uav']: non-finite values {act.tolist()}")
+                out["uav"] = np.clip(act, -1.0, 1.0)
         if "ugv" in self.agents:
             raw = actions["ugv"]
+            if raw is HOLD or isinstance(raw, UGVVelocity):
+                if isinstance(raw, UGVVelocity) and not (math.isfinite(raw.speed) and math.isfinite(raw.yaw_rate)):
+                    raise ValueError(f"actions['ugv']: non-finite velocity {raw!r}")
+                out["ugv"] = raw
+                return out
             arr = np.asarray(raw)
             if arr.shape not in ((), (1,)) or arr.dtype.kind not in "iu":
                 if arr.shape in ((), (1,)) and arr.dtype.kind == "f" and np.isfinite(arr).all() and float(arr.reshape(-1)[0]).is_integer():
@@ -221,25 +260,38 @@ class MineEnv(ParallelEnv):
         uav_collided = ugv_collided = uav_arrived = ugv_arrived = False
         # --- UAV
         if "uav" in self.agents:
-            cmd = self._uav_command(acts["uav"])
-            self._last_cmd = cmd
+            act = acts["uav"]
             x0, y0, d0 = u.x, u.y, self._uav_d
-            self.dyn.step(u, cmd, dt)
-            bottom = u.altitude - P.half_height
-            uav_collided = (bottom <= 0.0 or u.altitude + P.half_height >= L.tunnel_height
-                            or W.body_collides((x0, y0), (u.x, u.y), P.radius, bottom))
+            if act is HOLD:  # the autopilot holds: no motion, nothing new to collide with
+                u.vx = u.vy = u.vz = u.p = u.q = u.r = 0.0
+                uav_collided = False
+            else:
+                cmd = act if isinstance(act, RateThrustCommand) else self._uav_command(act)
+                self._last_cmd = cmd
+                self.dyn.step(u, cmd, dt)
+                bottom = u.altitude - P.half_height
+                uav_collided = (bottom <= 0.0 or u.altitude + P.half_height >= L.tunnel_height
+                                or W.body_collides((x0, y0), (u.x, u.y), P.radius, bottom))
+                self.uav_prev_action = (command_to_action(cmd, self.command_scales)
+                                        if isinstance(act, RateThrustCommand) else act.astype(np.float32))
             self._uav_d = self._dist(u.x, u.y)
             uav_arrived = (not uav_collided) and self._uav_d < L.theta_1
             terms = uav_terms(R, x_prev=x0, x=u.x, d_prev=d0, d_t=self._uav_d, x_cross=L.x_cross,
                               d_cross=self.d_cross, arrived=uav_arrived, collided=uav_collided)
             rewards["uav"] = sum(terms.values())
-            self.uav_prev_action = acts["uav"].astype(np.float32)
             self.trajectory["uav"].append((u.x, u.y, u.altitude))
         # --- UGV
         if "ugv" in self.agents:
             a = acts["ugv"]
             x0, y0, d0 = g.x, g.y, self._ugv_d
-            ugv_step(g, a, self.ugv_params, dt)
+            if a is HOLD:
+                g.speed = 0.0
+            elif isinstance(a, UGVVelocity):
+                ugv_move(g, a.speed, a.yaw_rate, dt)
+                self.ugv_prev_action = _table_index(a, self.ugv_params)
+            else:
+                ugv_step(g, a, self.ugv_params, dt)
+                self.ugv_prev_action = a
             ugv_collided = W.body_collides((x0, y0), (g.x, g.y), self.ugv_params.radius, 0.0)
             self._ugv_d = self._dist(g.x, g.y)
             ugv_arrived = (not ugv_collided) and self._ugv_d < L.theta_1
@@ -247,7 +299,6 @@ class MineEnv(ParallelEnv):
                               d_cross=self.d_cross, d_to_uav=math.hypot(u.x - g.x, u.y - g.y),
                               theta_2=L.theta_2, x_uav=u.x, arrived=ugv_arrived, collided=ugv_collided)
             rewards["ugv"] = sum(terms.values())
-            self.ugv_prev_action = a
             self.trajectory["ugv"].append((g.x, g.y))
         W.space.step(dt)
         # --- episode bookkeeping
@@ -282,29 +333,17 @@ class MineEnv(ParallelEnv):
         if agent == "uav":
             u = self.uav
             yaw, alt = u.yaw, u.altitude
-            vals = W.lidar(u.x, u.y, yaw, _FWD, L.uav_forward_range, alt)
-            victim_flags = []
+            forward = W.lidar(u.x, u.y, yaw, _FWD, L.uav_forward_range, alt)
+            down, victim = [], []
             for az in _DOWN:
                 d, v = W.down_beam(u.x, u.y, alt, yaw + az, self._tilt, L.uav_down_range)
-                vals.append(d)
-                victim_flags.append(1.0 if v else 0.0)
-            vals.extend(victim_flags)
-            vals.extend((u.x, u.y, alt, u.qw, u.qx, u.qy, u.qz))
-            out = np.empty(UAV_OBS_DIM, np.float32)
-            out[: len(vals)] = vals
-            out[len(vals):] = self.uav_prev_action
-            return out
+                down.append(d)
+                victim.append(1.0 if v else 0.0)
+            return uav_observation(forward, down, victim, (u.x, u.y, alt), (u.qw, u.qx, u.qy, u.qz),
+                                   self.uav_prev_action)
         g, u = self.ugv, self.uav
-        vals = W.lidar(g.x, g.y, g.yaw, _UGV, L.ugv_lidar_range, L.ugv_lidar_height)
-        dx, dy = u.x - g.x, u.y - g.y
-        c, s = math.cos(g.yaw), math.sin(g.yaw)
-        rx, ry = c * dx + s * dy, -s * dx + c * dy
-        vals.extend((rx, ry, math.atan2(ry, rx) / math.pi, g.x, g.y, c, s))
-        out = np.zeros(UGV_OBS_DIM, np.float32)
-        out[: len(vals)] = vals
-        if self.ugv_prev_action >= 0:
-            out[len(vals) + self.ugv_prev_action] = 1.0
-        return out
+        ranges = W.lidar(g.x, g.y, g.yaw, _UGV, L.ugv_lidar_range, L.ugv_lidar_height)
+        return ugv_observation(ranges, (g.x, g.y), g.yaw, (u.x, u.y), self.ugv_prev_action)
 
     @property
     def task_success(self) -> bool:

@@ -6,6 +6,7 @@ part of the exported policy's contract: append, never reorder.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,3 +94,38 @@ ACTION_SPECS: dict[str, ActionSpec] = {
 def split_obs(agent: str, obs: np.ndarray) -> dict[str, np.ndarray]:
     """Name the fields of one observation (for debugging, telemetry, the bridge)."""
     return {name: obs[..., s] for name, s in OBS_SLICES[agent].items()}
+
+
+# --- the observation builders: the env and the MAVLink flight bridge both call these ---------
+def uav_observation(forward: list[float], down: list[float], victim: list[float], position: tuple[float, float, float],
+                    quaternion: tuple[float, float, float, float], prev_action: np.ndarray) -> np.ndarray:
+    """The UAV vector in ``UAV_OBS_FIELDS`` order. ``forward``/``down`` are distances as a fraction
+    of the beam's range (1 = nothing within range), ``victim`` 0/1 per down beam, ``position``
+    (x, y, altitude) in metres, ``quaternion`` (w, x, y, z) body FRD -> world NED."""
+    vals = [*forward, *down, *victim, *position, *quaternion]
+    out = np.empty(UAV_OBS_DIM, np.float32)
+    n = len(vals)
+    if n != UAV_OBS_DIM - UAV_ACTION_DIM:
+        raise ValueError(f"uav observation: {n} sensor values, want {UAV_OBS_DIM - UAV_ACTION_DIM}")
+    out[:n] = vals
+    out[n:] = prev_action
+    return out
+
+
+def ugv_observation(ranges: list[float], position: tuple[float, float], yaw: float, uav_position: tuple[float, float],
+                    prev_action: int) -> np.ndarray:
+    """The UGV vector in ``UGV_OBS_FIELDS`` order from its lidar (fractions of range), its own
+    planar pose (m, rad, NED yaw) and the UAV's planar position; ``prev_action`` is the Table I
+    index sent last (-1: none yet, all-zero one-hot)."""
+    dx, dy = uav_position[0] - position[0], uav_position[1] - position[1]
+    c, s = math.cos(yaw), math.sin(yaw)
+    rx, ry = c * dx + s * dy, -s * dx + c * dy
+    vals = [*ranges, rx, ry, math.atan2(ry, rx) / math.pi, position[0], position[1], c, s]
+    n = len(vals)
+    if n != UGV_OBS_DIM - UGV_NUM_ACTIONS:
+        raise ValueError(f"ugv observation: {n} sensor values, want {UGV_OBS_DIM - UGV_NUM_ACTIONS}")
+    out = np.zeros(UGV_OBS_DIM, np.float32)
+    out[:n] = vals
+    if prev_action >= 0:
+        out[n + prev_action] = 1.0
+    return out
