@@ -42,6 +42,7 @@ class Collector:
         self.layout = layout
         self.stage = stage
         self.deterministic = deterministic
+        self.seed = seed
         self.envs = [make_env(layout, stage=stage, seed=seed + i, **dict(env_overrides or {})) for i in range(num_envs)]
         self.policies: dict[str, Policy] = {}
         self.policy_version = -1
@@ -62,7 +63,9 @@ class Collector:
             if agent in self.policies:
                 self.policies[agent].load_state(st)
             else:
-                self.policies[agent] = Policy.from_state(st, agent)
+                pol = Policy.from_state(st, agent)
+                pol.seed([abs(int(self.seed)), AGENTS.index(agent)])  # reproducible sampling per collector
+                self.policies[agent] = pol
         self.policy_version = int(version)
         if stage != self.stage:
             self._switch_stage(stage)

@@ -39,7 +39,8 @@ def test_save_load_round_trip(tmp_path, agent):
         want, _, _ = model.act(torch.from_numpy(rms.normalize(obs)), deterministic=True)
     if agent == "uav":
         assert a.shape == (9, 4) and a.dtype == np.float32
-        np.testing.assert_allclose(a, np.clip(want.numpy(), -1, 1), rtol=1e-6)
+        # small batches act through numpy (minesar.nn.fast): float32 rounding, not bits
+        np.testing.assert_allclose(a, np.clip(want.numpy(), -1, 1), rtol=1e-5, atol=1e-6)
     else:
         assert a.shape == (9,) and a.dtype == np.int64
         assert np.array_equal(a, want.numpy())

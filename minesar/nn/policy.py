@@ -24,6 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
+from minesar.nn.fast import NumpyPolicyNet
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, to_safe
@@ -111,8 +112,18 @@ def check_state_dict(expected: Mapping[str, torch.Tensor], got: Any, source: str
             raise ValueError(f"{source}: {name} has dtype {dt}, the network has {want.dtype}")
 
 
+# Batches up to this size act through numpy (``minesar.nn.fast``): per-call torch overhead
+# dominates there; larger batches (evaluation over many envs) go through torch.
+NUMPY_MAX_BATCH = 256
+
+
 class Policy:
-    """Normalise with the shipped stats, run the actor-critic, return env actions."""
+    """Normalise with the shipped stats, run the actor-critic, return env actions.
+
+    ``backend``: "auto" (numpy for batches up to NUMPY_MAX_BATCH, else torch), "numpy" or
+    "torch". Both compute the same network; sampling draws from ``self.rng`` (numpy) or
+    torch's global generator, so samples differ but follow the same distribution.
+    """
 
     def __init__(
         self,
@@ -129,6 +140,13 @@ class Policy:
         self.policy_version = int(policy_version)
         self.stage = int(stage)
         self.metadata = dict(metadata or {})
+        self.backend = "auto"
+        self.rng = np.random.default_rng()
+        self._fast = NumpyPolicyNet(self.model.state_dict(), self.model.net_kwargs)
+
+    def seed(self, seed: int | None) -> None:
+        """Seed the sampler of the numpy path (the torch path draws from torch's global RNG)."""
+        self.rng = np.random.default_rng(seed)
 
     @property
     def action_spec(self) -> ActionSpec:
@@ -151,6 +169,7 @@ class Policy:
         check_state_dict(self.model.state_dict(), state["state_dict"], source)
         tensors = {k: torch.as_tensor(np.asarray(v)) for k, v in state["state_dict"].items()}
         self.model.load_state_dict(tensors)
+        self._fast = NumpyPolicyNet(state["state_dict"], self.model.net_kwargs)
         self.normalizer.load_state_dict(state["normalizer"])
         self.policy_version = int(state.get("policy_version", 0))
         self.stage = int(state.get("stage", 1))
@@ -161,7 +180,11 @@ class Policy:
         single = obs.ndim == 1
         if obs.shape[-1] != self.model.obs_dim or obs.ndim not in (1, 2):
             raise ValueError(f"policy[{self.agent}]: obs shape {obs.shape}, want [{self.model.obs_dim}] or [N, {self.model.obs_dim}]")
-        x = torch.from_numpy(self.normalizer.normalize(obs.reshape(-1, self.model.obs_dim)))
+        x_np = self.normalizer.normalize(obs.reshape(-1, self.model.obs_dim))
+        if self.backend == "numpy" or (self.backend == "auto" and x_np.shape[0] <= NUMPY_MAX_BATCH):
+            a, logp = self._fast.act(x_np, self.rng, deterministic)
+            return a, logp, single
+        x = torch.from_numpy(x_np)
         with torch.inference_mode():
             action, logp, _ = self.model.act(x, deterministic)
         a = action.numpy()
