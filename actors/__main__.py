@@ -32,7 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--randomize-layout", action="store_true",
                     help="a new seeded random layout every episode (domain randomisation)")
     ap.add_argument("--horizon", type=int, default=64, help="steps per segment (default: %(default)s)")
-    ap.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX-0..N-1 (default: host name)")
+    ap.add_argument("--actor-prefix", default=None,
+                    help="actor ids are PREFIX-0..N-1 (default: the --auth user name, else host name); with "
+                         "--auth the ids must start with 'USER-': the learner accepts a user's data only there")
     ap.add_argument("--seed", type=int, default=None, help="base seed (default: from the actor id)")
     ap.add_argument("--auth", default=None, help="file with one 'user:password' line (zenoh usrpwd)")
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
@@ -50,17 +52,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from minesar.sim import LayoutError, load_layout
-    from minesar.wire.security import zenoh_config
+    from minesar.wire.security import actor_ids_allowed, credentials_user, zenoh_config
     from minesar.wire.session import spawn_context
     from minesar.wire.topics import validate_actor_id, validate_run_id
     from actors.actor import ActorOptions, actor_main
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    prefix = args.actor_prefix or _prefix()
     try:
+        user = credentials_user(args.auth) if args.auth else None
+        prefix = args.actor_prefix or user or _prefix()
         if args.num_actors < 1 or args.envs_per_actor < 1:
             raise ValueError("--num-actors and --envs-per-actor must be >= 1")
         validate_run_id(args.run_id)
         ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
+        if user is not None:
+            actor_ids_allowed(user, ids)
         load_layout(args.layout)
         zenoh_config(connect=connect, auth_credentials=args.auth, tls=args.tls)  # refuse bad files now
     except (ValueError, FileNotFoundError, LayoutError) as e:

@@ -98,6 +98,7 @@ class Actor:
         o = self.opts
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
         session = open_session(zc)
+        opened = time.monotonic()
         try:
             token = session.liveliness().declare_token(alive_key(o.run_id, o.actor_id))
             sub = session.declare_subscriber(weights_key(o.run_id), self._on_weights)
@@ -107,7 +108,9 @@ class Actor:
             # the latest weights, from the queryable; wait for a learner if there is none yet
             where = ",".join(o.connect)
             while not self.stop.is_set() and self.version < 0:
-                if not wait_connected(session, timeout=o.connect_check_s):
+                # the first check counts from the session's opening (building the envs took some of it)
+                if not wait_connected(session, timeout=max(0.1, opened + o.connect_check_s - time.monotonic())):
+                    opened = time.monotonic()
                     # zenoh keeps retrying by itself; say why nothing happens instead of waiting silently
                     log.warning("%s: no session with %s: unreachable or credentials refused (retrying)",
                                 o.actor_id, where)

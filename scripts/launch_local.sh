@@ -54,8 +54,11 @@ sleep 2
 if ! kill -0 "$LEARNER" 2>/dev/null; then
     wait "$LEARNER" || exit $?
 fi
+# with --actor-auth the actor ids are USER-0.. (the learner's access control accepts a user's data only there)
+PREFIX=(--actor-prefix local)
+if [ ${#ACTOR_AUTH[@]} -gt 0 ]; then PREFIX=(); fi
 "$PY" -m actors --connect "$CONNECT" --run-id "$RUN_ID" --num-actors "$ACTORS" --envs-per-actor "$ENVS" \
-    --layout "$LAYOUT" --actor-prefix "local" "${ACTOR_AUTH[@]}" "${TLS[@]}" &
+    --layout "$LAYOUT" "${PREFIX[@]}" "${ACTOR_AUTH[@]}" "${TLS[@]}" &
 ACTORS_PID=$!
 
 stop_all() {

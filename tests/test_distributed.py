@@ -224,18 +224,57 @@ def test_malformed_messages_are_dropped_and_counted(system):
     assert "evil" not in m[-1]["per_actor_samples"]
 
 
-def test_wrong_credentials_are_refused(system, tmp_path):
+_MALLORY = r'''
+import sys, time
+sys.path.insert(0, {root!r})
+from minesar.wire.security import zenoh_config
+from minesar.wire.session import open_session, wait_connected
+from minesar.wire import encode_status
+s = open_session(zenoh_config(connect=[{ep!r}], auth_credentials={cred!r}))
+assert wait_connected(s, 10.0), "mallory has no session"
+s.liveliness().declare_token("minesar/t/alive/mallory-0")   # its own: allowed
+s.liveliness().declare_token("minesar/t/alive/good-9")       # someone else's: refused
+time.sleep(1.0)
+for _ in range(5):
+    s.put("minesar/t/traj/uav/good-0", b"\x00forged")        # speaking as the good actor
+    s.put("minesar/t/stats/good-0", encode_status("t", "good-0", env_steps=987654321, episodes=0, sps=0.0,
+                                                   policy_version=0))
+    s.put("minesar/t/weights", b"\x00forged")
+    s.put("minesar/t/traj/uav/mallory-0", b"\x00own")        # its own key: reaches the learner (a bad message)
+    time.sleep(0.5)
+print("mallory done")
+'''
+
+
+def test_wrong_credentials_are_refused_and_actors_are_confined_to_their_keys(system, tmp_path):
     users = tmp_path / "users.txt"
-    users.write_text("actor1:s3cret\n")
+    users.write_text("good:s3cret\nmallory:pw-m\n")
     good = tmp_path / "good.txt"
-    good.write_text("actor1:s3cret\n")
+    good.write_text("good:s3cret\n")
     bad = tmp_path / "bad.txt"
-    bad.write_text("actor1:wrong\n")
+    bad.write_text("good:wrong\n")
     system.start_learner("--auth", str(users))
     system.start_actors(1, "good", "--auth", str(good))
-    system.start_actors(1, "bad", "--auth", str(bad), log="bad.log")
+    system.start_actors(1, "good-bad", "--auth", str(bad), log="bad.log")
     seen = system.seen_actors(system.wait(lambda m: len(m) >= 3, what="updates from the good actor"))
-    assert "good-0" in seen and "bad-0" not in seen
+    assert "good-0" in seen and "good-bad-0" not in seen
+    said = f"no session with {system.ep}: unreachable or credentials refused"
+    end = time.monotonic() + 15
+    while said not in (tmp_path / "bad.log").read_text() and time.monotonic() < end:
+        time.sleep(0.5)
+    assert said in (tmp_path / "bad.log").read_text()
+    # an authenticated actor that forges another actor's keys is refused by Zenoh's access control
+    cred = tmp_path / "mallory.txt"
+    cred.write_text("mallory:pw-m\n")
+    script = tmp_path / "mallory.py"
+    script.write_text(_MALLORY.format(root=str(ROOT), ep=system.ep, cred=str(cred)))
+    out = subprocess.run([PY, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "mallory done" in out.stdout, out.stderr[-2000:]
+    m = system.wait(lambda m: "mallory-0" in m[-1]["dropped"]["by_sender"], what="mallory's own bad message")
+    assert "good-0" not in m[-1]["dropped"]["by_sender"], m[-1]["dropped"]
+    assert all(line["actor_status"].get("good-0", {}).get("env_steps", 0) != 987654321 for line in m)
+    assert not any("good-9" in line["actors"] for line in m)
+    assert system.learner.poll() is None
 
 
 @pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI for test certificates")

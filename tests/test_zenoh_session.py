@@ -33,6 +33,7 @@ from minesar.wire import (
     encode_weights,
     topics,
 )
+from minesar.wire.messages import net_layout
 from minesar.wire.session import (
     ZenohConfig,
     build_config,
@@ -66,9 +67,11 @@ def make_segment(t: int, agent: str = "uav", seed: int = 0) -> Segment:
 def make_weights(version: int) -> bytes:
     rng = np.random.default_rng(version)
     d = OBS_DIM["uav"]
-    w = AgentWeights(net={"l0.weight": rng.standard_normal((64, d)).astype(np.float32),
-                          "l0.bias": np.full(64, version, np.float32)},
-                     net_kwargs={"hidden": [64]},
+    kw = {"obs_dim": d, "action_kind": "continuous", "action_dim": ACTION_SPECS["uav"].dim, "hidden": 64,
+          "layers": 2}
+    net = {k: rng.standard_normal(shape).astype(np.float32) for k, shape in net_layout("uav", kw).items()}
+    net["value_head.bias"] = np.full(2, version, np.float32)
+    w = AgentWeights(net=net, net_kwargs=kw,
                      obs_norm=ObsNorm(np.zeros(d, np.float32), np.ones(d, np.float32), float(version)))
     return encode_weights(RUN, version, 1, {"uav": w})
 
@@ -375,7 +378,7 @@ def test_latest_weights_queryable_for_late_actor(h):
     connected, latest = h.expect("A", "latest")
     assert connected and latest is not None
     msg = decode_weights(latest, RUN)
-    assert msg.version == 2 and msg.agents["uav"].net["l0.bias"][0] == 2.0
+    assert msg.version == 2 and msg.agents["uav"].net["value_head.bias"][0] == 2.0
     assert h.expect("L", "query") == (True,)
     h.expect("A", "subscribed")
     h.send("L", ("weights", make_weights(3), True))
