@@ -30,7 +30,7 @@ from torch import nn
 from learner.config import AgentConfig, TrainerConfig
 from learner.gae import gae_flat
 from learner.schedule import BETA_FLOOR, EPSILON_FLOOR, LR_FLOOR, decayed
-from minesar.nn.icm import ICM
+from minesar.nn.icm import ICM, successor_index
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
@@ -38,6 +38,9 @@ from minesar.rollout import Segment
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents
+# Adam as one fused kernel per step instead of a dozen ops per parameter tensor: the same
+# update rule (float rounding aside), a tenth of the optimiser's time on CPU.
+_FUSED: dict[str, bool] = {"fused": True}
 ADAM_EPS = 1e-5        # CleanRL; ML-Agents uses torch's default 1e-8 (no difference that matters)
 
 
@@ -71,10 +74,16 @@ def _concat(segments: Sequence[Segment], agent: str) -> dict[str, np.ndarray]:
 
 
 class AgentTrainer:
-    def __init__(self, agent: str, agent_cfg: AgentConfig, global_cfg: TrainerConfig, device: str | torch.device = "cpu") -> None:
+    """PPO2-ICM for one agent. ``fast=False`` runs the reference computation (every network
+    on obs and next_obs separately, unfused ICM encoder, per-tensor Adam): the same update,
+    kept for the tests and benchmarks that compare the fast path against it."""
+
+    def __init__(self, agent: str, agent_cfg: AgentConfig, global_cfg: TrainerConfig, device: str | torch.device = "cpu",
+                 fast: bool = True) -> None:
         if agent not in ACTION_SPECS:
             raise ValueError(f"AgentTrainer: unknown agent {agent!r}")
         self.agent = agent
+        self.fast = fast
         self.cfg = agent_cfg
         self.global_cfg = global_cfg
         self.device = torch.device(device)
@@ -90,13 +99,19 @@ class AgentTrainer:
             if agent_cfg.curiosity_enabled:
                 self.icm = ICM(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
                                agent_cfg.curiosity_encoding_size, agent_cfg.curiosity_strength).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=agent_cfg.learning_rate, eps=ADAM_EPS)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=agent_cfg.learning_rate, eps=ADAM_EPS,
+                                          **self._adam_kw())
         self.icm_optimizer = (
-            torch.optim.Adam(self.icm.parameters(), lr=agent_cfg.curiosity_learning_rate) if self.icm is not None else None
+            torch.optim.Adam(self.icm.parameters(), lr=agent_cfg.curiosity_learning_rate, **self._adam_kw())
+            if self.icm is not None else None
         )
         self.normalizer = RunningMeanStd(obs_dim)
         self.generator = torch.Generator().manual_seed(seed)  # minibatch order
         self.updates = 0
+
+    def _adam_kw(self) -> dict[str, bool]:
+        # fused Adam exists for CPU and CUDA tensors; anything else takes torch's default
+        return dict(_FUSED) if self.fast and self.device.type in ("cpu", "cuda") else {}
 
     # --- schedules ---------------------------------------------------------------------
     def hyperparameters(self, env_steps_total: int) -> dict[str, float]:
@@ -109,6 +124,23 @@ class AgentTrainer:
 
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
+
+    def _batch_passes(self, obs: torch.Tensor, next_obs: torch.Tensor,
+                      actions: torch.Tensor) -> tuple[torch.Tensor, np.ndarray, np.ndarray | None]:
+        """V(s) [N, 2] (tensor), V(s') [N, 2] and the intrinsic reward [N] (numpy), no grad.
+        Fast path: each distinct observation goes through each network once (s'_t is s_{t+1}
+        except at episode and segment ends); reference: every network on obs and next_obs."""
+        if not self.fast:
+            old_values = self.model.values(obs)
+            next_values = self.model.values(next_obs).cpu().numpy()
+            intrinsic = self.icm.intrinsic_reward(obs, next_obs, actions).cpu().numpy() if self.icm is not None else None
+            return old_values, next_values, intrinsic
+        extra, next_index = successor_index(obs, next_obs)
+        succ = next_obs[extra]
+        v_all = self.model.values(torch.cat([obs, succ], dim=0))
+        intrinsic = (self.icm.intrinsic_reward(obs, succ, actions, next_index).cpu().numpy()
+                     if self.icm is not None else None)
+        return v_all[: obs.shape[0]], v_all[next_index].cpu().numpy(), intrinsic
 
     # --- the update --------------------------------------------------------------------
     def update(self, segments: Sequence[Segment], env_steps_total: int) -> dict[str, float]:
@@ -127,9 +159,7 @@ class AgentTrainer:
         old_logp = self._tensor(b["logp"])
 
         with torch.no_grad():
-            old_values = self.model.values(obs)
-            next_values = self.model.values(next_obs).cpu().numpy()
-            intrinsic = self.icm.intrinsic_reward(obs, next_obs, actions).cpu().numpy() if self.icm is not None else None
+            old_values, next_values, intrinsic = self._batch_passes(obs, next_obs, actions)
         ov = old_values.cpu().numpy()
 
         scale = self.global_cfg.reward_scale
@@ -177,7 +207,7 @@ class AgentTrainer:
                 sums["entropy"] += ent.item()
 
                 if self.icm is not None and self.icm_optimizer is not None:
-                    icm_loss, fwd, inv = self.icm.losses(obs[idx], next_obs[idx], actions[idx])
+                    icm_loss, fwd, inv = self.icm.losses(obs[idx], next_obs[idx], actions[idx], fused=self.fast)
                     self.icm_optimizer.zero_grad(set_to_none=True)
                     icm_loss.backward()
                     self.icm_optimizer.step()

@@ -11,6 +11,10 @@
 - intrinsic reward = strength * 0.5 * ||phi_hat(s') - phi(s')||^2 (sum over features).
 
 Inputs are normalised observations (the learner normalises before calling).
+
+Speed: s and s' go through the encoder in one call (``encode_pair``), and for the
+intrinsic reward of a whole batch each distinct observation is encoded once
+(``successor_index``): the same arithmetic per row, fewer rows and kernel calls.
 """
 from __future__ import annotations
 
@@ -57,9 +61,22 @@ class ICM(nn.Module):
         phi_hat = self.forward_model(torch.cat([phi, self.action_input(actions)], dim=-1))
         return 0.5 * (phi_hat - phi_next).pow(2).sum(-1)
 
-    def losses(self, obs: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(total, forward, inverse)`` losses on a minibatch, with grad."""
-        phi, phi_next = self.encoder(obs), self.encoder(next_obs)
+    def encode_pair(self, obs: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(phi(s), phi(s'))`` from one encoder pass over both (one set of kernel calls and
+        one backward instead of two; rows are independent, so the result is the same)."""
+        phi = self.encoder(torch.cat([obs, next_obs], dim=0))
+        return phi[: obs.shape[0]], phi[obs.shape[0]:]
+
+    def losses(self, obs: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor,
+               fused: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(total, forward, inverse)`` losses on a minibatch, with grad. ``fused=False``: the
+        reference, one encoder call per input."""
+        phi, phi_next = self.encode_pair(obs, next_obs) if fused else (self.encoder(obs), self.encoder(next_obs))
+        return self.losses_from_features(phi, phi_next, actions)
+
+    def losses_from_features(self, phi: torch.Tensor, phi_next: torch.Tensor,
+                             actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The losses given the encodings (the encoder's graph stays attached)."""
         forward = self._prediction_error(phi, phi_next, actions).mean()
         pred = self.inverse_model(torch.cat([phi, phi_next], dim=-1))
         if self.action_spec.is_continuous:
@@ -70,12 +87,38 @@ class ICM(nn.Module):
         return total, forward, inverse
 
     @torch.no_grad()
-    def intrinsic_reward(self, obs: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``strength * 0.5 * ||phi_hat(s') - phi(s')||^2``, ``[N]``, no grad."""
-        return self.strength * self._prediction_error(self.encoder(obs), self.encoder(next_obs), actions)
+    def intrinsic_reward(self, obs: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor,
+                         next_index: torch.Tensor | None = None) -> torch.Tensor:
+        """``strength * 0.5 * ||phi_hat(s') - phi(s')||^2``, ``[N]``, no grad.
+
+        ``next_index`` (from ``successor_index``): ``next_obs`` then holds only the
+        successors that are not already rows of ``obs`` and ``next_index[t]`` is the row of
+        ``cat(obs, next_obs)`` that is s'_t, so each distinct observation is encoded once
+        (in a trajectory s'_t is s_{t+1} except where an episode or segment ends)."""
+        if next_index is None:
+            return self.strength * self._prediction_error(self.encoder(obs), self.encoder(next_obs), actions)
+        phi_all = self.encoder(torch.cat([obs, next_obs], dim=0))
+        return self.strength * self._prediction_error(phi_all[: obs.shape[0]], phi_all[next_index], actions)
 
     @torch.no_grad()
     def predict_action(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """The inverse model's guess: class index (discrete) or action vector (continuous)."""
         pred = self.inverse_model(torch.cat([self.encoder(obs), self.encoder(next_obs)], dim=-1))
         return pred if self.action_spec.is_continuous else pred.argmax(-1)
+
+
+def successor_index(obs: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(extra, next_index)`` so that ``cat(obs, next_obs[extra])[next_index] == next_obs``.
+
+    A row of ``next_obs`` equal (bit for bit) to the following row of ``obs`` is taken from
+    ``obs``; only the others (episode and segment ends) are kept in ``extra``. Row-wise
+    networks (encoder, value function) then run on about N + ends rows instead of 2N.
+    """
+    n = obs.shape[0]
+    same = torch.zeros(n, dtype=torch.bool, device=obs.device)
+    if n > 1:
+        same[:-1] = (next_obs[:-1] == obs[1:]).all(dim=1)
+    extra = torch.nonzero(~same).flatten()
+    next_index = torch.arange(1, n + 1, device=obs.device)
+    next_index[extra] = n + torch.arange(extra.numel(), device=obs.device)
+    return extra, next_index

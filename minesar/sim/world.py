@@ -5,6 +5,16 @@ queries every sensor and collision check is built from.
 are taller than the tunnel, rocks are low, the victim is a short cylinder. All
 contacts and beams are pymunk queries (segment queries, swept with a radius for the
 vehicles' bodies), never hand-written geometry against the map.
+
+Speed (``fast=True``, the default): the "first hit" queries call Chipmunk's
+``cpSpaceSegmentQueryFirst`` through pymunk's own cffi binding with a preallocated
+result struct and prebuilt filters. pymunk's wrapper allocates the struct, looks the
+shape object up and builds a ``SegmentQueryInfo`` with two ``Vec2d`` per call, about
+as much time again as the query; the sensors only need the hit fraction. Where every
+rock would block anyway (the body or beam is below the lowest rock top) walls, pillars
+and rocks are asked in one query instead of two: the first hit of the union is the
+nearer of the two first hits, so the answer is the same. ``fast=False`` keeps pymunk's
+public API and the separate queries (the reference the tests compare against).
 """
 from __future__ import annotations
 
@@ -12,6 +22,8 @@ import math
 from dataclasses import dataclass
 
 import pymunk
+from pymunk._chipmunk import ffi as _ffi
+from pymunk._chipmunk import lib as _lib
 
 from minesar.sim.layout import Layout, Obstacle
 
@@ -35,9 +47,15 @@ class WorldCounters:
     segment_queries: int = 0
 
 
+def _c_filter(f: pymunk.ShapeFilter):
+    """The filter as a Chipmunk struct, built once (cffi converts a tuple on every call)."""
+    return _ffi.new("cpShapeFilter *", (f.group, f.categories, f.mask))[0]
+
+
 class MineWorld:
-    def __init__(self, layout: Layout) -> None:
+    def __init__(self, layout: Layout, fast: bool = True) -> None:
         self.layout = layout
+        self.fast = fast
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.heights: dict[pymunk.Shape, float] = {}
@@ -72,7 +90,26 @@ class MineWorld:
         self._f_rock = _filter(CAT_ROCK)
         self._f_solid = _filter(ALL_SOLID)
         self._f_victim = _filter(CAT_VICTIM)
+        self._f_tall_rock = _filter(CAT_WALL | CAT_PILLAR | CAT_ROCK)
+        self._cspace = self.space._space
+        self._cinfo = _ffi.new("cpSegmentQueryInfo *")
+        self._c = {name: _c_filter(getattr(self, name)) for name in ("_f_tall", "_f_rock", "_f_victim", "_f_tall_rock")}
         self.space.step(1e-3)  # index the static shapes once
+
+    def _first(self, start: tuple[float, float], end: tuple[float, float], radius: float, name: str) -> float | None:
+        """Fraction along start->end of the first shape that passes filter ``name``, None if none."""
+        if self.fast:
+            info = self._cinfo
+            if _lib.cpSpaceSegmentQueryFirst(self._cspace, start, end, radius, self._c[name], info) == _ffi.NULL:
+                return None
+            return info.alpha
+        hit = self.space.segment_query_first(start, end, radius, getattr(self, name))
+        return hit.alpha if hit is not None else None
+
+    def _first_alpha(self, start: tuple[float, float], end: tuple[float, float], radius: float, name: str) -> float:
+        """As ``_first`` with 1.0 for no hit (what a beam reports)."""
+        a = self._first(start, end, radius, name)
+        return 1.0 if a is None else a
 
     # ------------------------------------------------------------------
     def place_victim(self, branch: int) -> tuple[float, float]:
@@ -93,19 +130,19 @@ class MineWorld:
         (1.0 when nothing is hit). Rocks lower than ``min_height`` are passed over."""
         c = self.counters
         c.segment_queries += 1
-        hit = self.space.segment_query_first(start, end, 0.0, self._f_tall)
-        alpha = hit.alpha if hit is not None else 1.0
-        if self.rock_shapes and min_height < self.max_rock_height:
-            if min_height < self.min_rock_height:
-                c.segment_queries += 1
-                rh = self.space.segment_query_first(start, end, 0.0, self._f_rock)
-                if rh is not None and rh.alpha < alpha:
-                    alpha = rh.alpha
-            else:
-                c.segment_queries += 1
-                for rh in self.space.segment_query(start, end, 0.0, self._f_rock):
-                    if rh.alpha < alpha and self.heights[rh.shape] > min_height:
-                        alpha = rh.alpha
+        if not self.rock_shapes or min_height >= self.max_rock_height:
+            return self._first_alpha(start, end, 0.0, "_f_tall")
+        if min_height < self.min_rock_height:
+            if self.fast:  # every rock blocks: one query over the union
+                return self._first_alpha(start, end, 0.0, "_f_tall_rock")
+            alpha = self._first_alpha(start, end, 0.0, "_f_tall")
+            c.segment_queries += 1
+            return min(alpha, self._first_alpha(start, end, 0.0, "_f_rock"))
+        alpha = self._first_alpha(start, end, 0.0, "_f_tall")
+        c.segment_queries += 1
+        for rh in self.space.segment_query(start, end, 0.0, self._f_rock):
+            if rh.alpha < alpha and self.heights[rh.shape] > min_height:
+                alpha = rh.alpha
         return alpha
 
     def lidar(self, x: float, y: float, heading: float, angles_rad: tuple[float, ...], max_range: float,
@@ -132,9 +169,9 @@ class MineWorld:
         # walls/pillars (and rocks) block when the beam is below their top at the entry point
         s_hit = s_end
         self.counters.segment_queries += 1
-        hit = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_tall)
-        if hit is not None:
-            s_hit = hit.alpha * s_end
+        alpha = self._first((x, y), (ex, ey), 0.0, "_f_tall")
+        if alpha is not None:
+            s_hit = alpha * s_end
         s_low = max(0.0, (altitude - self.max_rock_height) / tan_t)  # beyond here the beam is below a rock top
         if self.rock_shapes and s_low < s_hit:
             self.counters.segment_queries += 1
@@ -157,9 +194,9 @@ class MineWorld:
         if (vx - x) ** 2 + (vy - y) ** 2 > (s_end + self.layout.victim_radius) ** 2:
             return (min(s_hit / math.cos(tilt) / max_range, 1.0), False)
         self.counters.segment_queries += 1
-        vh = self.space.segment_query_first((x, y), (ex, ey), 0.0, self._f_victim)
-        if vh is not None:
-            s_in = vh.alpha * s_end
+        va = self._first((x, y), (ex, ey), 0.0, "_f_victim")
+        if va is not None:
+            s_in = va * s_end
             hv = self.layout.victim_height
             s_v = s_in if altitude - s_in * tan_t <= hv else (altitude - hv) / tan_t
             px, py = x + s_v * math.cos(azimuth), y + s_v * math.sin(azimuth)
@@ -175,9 +212,12 @@ class MineWorld:
         A swept segment query: no tunnelling through thin walls at any speed."""
         c = self.counters
         c.segment_queries += 1
-        if self.space.segment_query_first(a, b, radius, self._f_tall) is not None:
+        rocks = bool(self.rock_shapes) and altitude < self.max_rock_height
+        if rocks and self.fast and altitude < self.min_rock_height:  # every rock blocks: one query
+            return self._first(a, b, radius, "_f_tall_rock") is not None
+        if self._first(a, b, radius, "_f_tall") is not None:
             return True
-        if self.rock_shapes and altitude < self.max_rock_height:
+        if rocks:
             c.segment_queries += 1
             for rh in self.space.segment_query(a, b, radius, self._f_rock):
                 if self.heights[rh.shape] > altitude:
