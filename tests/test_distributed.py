@@ -293,3 +293,73 @@ def test_mtls_from_the_command_line(system, tmp_path):
     system.start_actors(1, "nocert", "--tls", str(nocert), log="nocert.log")
     seen = system.seen_actors(system.wait(lambda m: len(m) >= 3, what="updates over mTLS"))
     assert "tlsok-0" in seen and "nocert-0" not in seen
+
+
+_POISONER = r'''
+import sys, time, msgpack
+sys.path.insert(0, {root!r})
+import torch
+from learner.config import default_config
+from learner.ppo import AgentTrainer
+from minesar.weights import to_wire
+from minesar.wire import encode_weights, decode_status
+from minesar.wire.session import ZenohConfig, open_session, declare_publisher
+cfg = default_config()
+def weights(v):
+    agents = {{}}
+    for a in ("uav", "ugv"):
+        ac = cfg.agents[a]; ac.hidden_units = 16; ac.curiosity_enabled = False
+        agents[a] = to_wire(AgentTrainer(a, ac, cfg).policy_state(1))
+    return encode_weights("t", v, 1, agents)
+def poison(data, fn):
+    o = msgpack.unpackb(data, raw=False); fn(o); return msgpack.packb(o, use_bin_type=True)
+def transpose(o):
+    a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]; a["shape"] = a["shape"][::-1]
+queries = []
+def on_query(q):
+    queries.append(1)
+    q.reply("minesar/t/weights", poison(weights(1), transpose) if len(queries) == 1 else weights(1))
+status = []
+s = open_session(ZenohConfig(listen=[{ep!r}]))
+s.declare_queryable("minesar/t/weights", on_query)
+s.declare_subscriber("minesar/t/traj/*/*", lambda smp: None)
+s.declare_subscriber("minesar/t/stats/*", lambda smp: status.append(decode_status(smp.payload.to_bytes())))
+pub = declare_publisher(s, "minesar/t/weights")
+t0 = time.monotonic()
+while not status and time.monotonic() - t0 < 40:
+    time.sleep(0.2)
+pub.put(poison(weights(2), lambda o: o["agents"]["uav"]["net"].pop("log_std")))   # from the publisher
+time.sleep(1.0)
+pub.put(weights(3))
+while time.monotonic() - t0 < 40 and not (status and status[-1].policy_version == 3):
+    time.sleep(0.2)
+last = status[-1]
+print("RESULT", len(queries), last.policy_version, last.extra.get("bad_weights"), flush=True)
+s.close()
+'''
+
+
+def test_poisoned_weights_from_queryable_and_publisher_are_dropped(tmp_path):
+    """A real actor process: the first queryable answer and a published message carry weights
+    that do not fit the network; the actor drops both, keeps going and adopts the next good one."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    script = tmp_path / "poisoner.py"
+    script.write_text(_POISONER.format(root=str(ROOT), ep=ep))
+    learner = subprocess.Popen([PY, str(script)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(1.0)
+    log = open(tmp_path / "actor.log", "wb")
+    actor = subprocess.Popen([PY, "-m", "actors", "--connect", ep, "--run-id", "t", "--num-actors", "1",
+                              "--envs-per-actor", "1", "--horizon", "16", "--actor-prefix", "p", "--no-restart",
+                              "--status-every", "0.5"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        out, _ = learner.communicate(timeout=100)
+    finally:
+        actor.send_signal(signal.SIGTERM)
+        actor.wait(timeout=20)
+    result = [line for line in out.splitlines() if line.startswith("RESULT")]
+    assert result, out[-3000:] + (tmp_path / "actor.log").read_text()[-3000:]
+    _, queries, version, bad = result[0].split()
+    assert int(queries) >= 2 and int(version) == 3 and int(bad) == 2, result
+    text = (tmp_path / "actor.log").read_text()
+    assert "dropped a weights message (shape" in text and "(missing_tensor" in text
+    assert "died" not in text and "Traceback" not in text
