@@ -36,6 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
     ap.add_argument("--seed", type=int, default=None, help="override the config seed")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--device", default="cpu",
+                    help="where the PPO-ICM updates run: cpu, cuda or cuda:N (default: %(default)s; see docs/distributed.md)")
+    ap.add_argument("--torch-threads", type=int, default=1,
+                    help="torch threads of the learner's updates (default: %(default)s: on a small machine the "
+                         "actors need the other cores; on a many-core learner box raise it)")
+    ap.add_argument("--no-tensorboard", action="store_true",
+                    help="do not write TensorBoard events (written beside metrics.jsonl when tensorboard is installed)")
     g = ap.add_argument_group("in-process training")
     g.add_argument("--local", action="store_true", help="run envs in worker processes on this machine")
     g.add_argument("--envs", type=int, default=16, help="total envs (default: %(default)s)")
@@ -92,7 +99,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     import torch
-    torch.set_num_threads(1)
+    if args.torch_threads < 1:
+        print(f"error: --torch-threads must be >= 1, got {args.torch_threads}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.torch_threads)
     run_dir = os.path.join(args.runs_dir, run_id)
     if args.local and (args.workers < 1 or args.envs < args.workers):
         print(f"error: --workers must be >= 1 and --envs >= --workers (got {args.envs} envs, {args.workers} workers)",
@@ -102,12 +112,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.local:
             from learner.local import LocalTrainer
             runner = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
-                                  quiet=args.quiet,
+                                  quiet=args.quiet, device=args.device, tensorboard=not args.no_tensorboard,
                                   env_overrides={"randomize_layout": True} if args.randomize_layout else None)
         else:
             from learner.service import LearnerService, ServiceOptions
             runner = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,
-                                                                 run_id=run_id, quiet=args.quiet), resume=args.resume)
+                                                                 run_id=run_id, quiet=args.quiet,
+                                                                 device=args.device,
+                                                                 tensorboard=not args.no_tensorboard),
+                                    resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -27,6 +27,7 @@ from learner.checkpoint import CheckpointManager, make_checkpoint, restore_check
 from learner.config import TrainerConfig, save_config
 from learner.ppo import AgentTrainer
 from learner.stage import StageController
+from learner.tensorboard import TensorBoardLog
 from minesar.nn.policy import save_policy
 from minesar.rollout import EpisodeStat, Segment
 from minesar.sim.spec import AGENTS
@@ -65,13 +66,17 @@ class _AgentWindow:
 
 class LearnerCore:
     def __init__(self, config: TrainerConfig, run_dir: str | Path, resume: bool = False,
-                 meta: Mapping[str, Any] | None = None) -> None:
+                 meta: Mapping[str, Any] | None = None, device: str = "cpu", tensorboard: bool = True) -> None:
+        """``device``: where the updates run ("cpu", "cuda", "cuda:1"; checked here so a
+        wrong one fails before any process starts). ``tensorboard``: also write the metrics
+        as TensorBoard events under the run folder when the package is installed."""
+        self.device = check_device(device)
         self.cfg = config
         self.run_dir = Path(run_dir)
         self.meta = dict(meta or {})
         torch.manual_seed(config.seed)
         np.random.seed(config.seed)
-        self.trainers = {a: AgentTrainer(a, config.agents[a], config) for a in AGENTS}
+        self.trainers = {a: AgentTrainer(a, config.agents[a], config, device=self.device) for a in AGENTS}
         s = config.stage
         self.stage_ctl = StageController(s.window, s.threshold, s.count if s.promote else 2**62, s.single_stage)
         self.ckpt = CheckpointManager(self.run_dir / "checkpoints", config.checkpoint_every, config.keep_checkpoints)
@@ -89,6 +94,8 @@ class LearnerCore:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         save_config(config, self.run_dir / "config.yaml")
         self.metrics_path = self.run_dir / "metrics.jsonl"
+        self.tb = TensorBoardLog(self.run_dir, enabled=tensorboard,
+                                 purge_step=self.env_steps if resume else None)
         self._t0 = time.monotonic() - float(self.counters["wall_s"])
         self._last_update_t = time.monotonic()
         self._last_update_steps = self.counters["env_steps"]
@@ -209,6 +216,7 @@ class LearnerCore:
         self._last_update_steps = self.env_steps
         with open(self.metrics_path, "a") as f:
             f.write(json.dumps(_jsonable(m)) + "\n")
+        self.tb.write(m, self.env_steps)  # a view of the same line; metrics.jsonl is the record
         self.save_checkpoint()
         return m
 
@@ -229,6 +237,23 @@ class LearnerCore:
             save_policy(pol_dir / f"{a}.pt", a, t.model, t.normalizer, policy_version=self.version,
                         stage=self.stage, run=str(self.run_dir.name), env_steps=self.env_steps)
         return path
+
+
+def check_device(device: str | torch.device) -> torch.device:
+    """The torch device for updates; ValueError for a malformed or absent one."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as e:
+        raise ValueError(f"--device {device!r}: {e}") from e
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {device}: this torch has no usable CUDA device "
+                             f"(torch {torch.__version__}, cuda build {torch.version.cuda})")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type != "cpu":
+        raise ValueError(f"--device {device}: only cpu and cuda[:N] are supported")
+    return dev
 
 
 def _jsonable(x: Any) -> Any:

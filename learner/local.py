@@ -58,14 +58,16 @@ def _worker(worker_id: int, layout: str, num_envs: int, seed: int, horizon: int,
 
 class LocalTrainer:
     def __init__(self, cfg: TrainerConfig, run_dir: str, layout: str, num_envs: int, workers: int,
-                 resume: bool = False, env_overrides: dict | None = None, quiet: bool = False) -> None:
+                 resume: bool = False, env_overrides: dict | None = None, quiet: bool = False,
+                 device: str = "cpu", tensorboard: bool = True) -> None:
         if workers < 1 or num_envs < 1:
             raise ValueError(f"--workers ({workers}) and --envs ({num_envs}) must be >= 1")
         if num_envs < workers:
             raise ValueError(f"--envs {num_envs} must be >= --workers {workers}")
         self.cfg, self.layout, self.num_envs, self.workers = cfg, layout, num_envs, workers
         self.env_overrides = env_overrides
-        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"layout": layout, "envs": num_envs})
+        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"layout": layout, "envs": num_envs},
+                                device=device, tensorboard=tensorboard)
         self.ctx = mp.get_context("spawn")
         self.stop = self.ctx.Event()
         self.results_q: mp.Queue = self.ctx.Queue(maxsize=2 * workers)

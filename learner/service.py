@@ -41,13 +41,16 @@ class ServiceOptions:
     quiet: bool = False
     queue_size: int = 256          # segments waiting for the learner (backpressure beyond)
     extra_listen: tuple[str, ...] = ()
+    device: str = "cpu"            # where the updates run (cpu, cuda, cuda:N)
+    tensorboard: bool = True       # TensorBoard events beside metrics.jsonl when the package is there
 
 
 class LearnerService:
     def __init__(self, cfg: TrainerConfig, run_dir: str, opts: ServiceOptions, resume: bool = False) -> None:
         self.cfg, self.opts = cfg, opts
         self.zcfg = zenoh_config(listen=[opts.listen, *opts.extra_listen], auth_dictionary=opts.auth, tls=opts.tls)
-        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen})
+        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen},
+                                device=opts.device, tensorboard=opts.tensorboard)
         self.run_id = opts.run_id
         self.drops = DropCounter(log)
         self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size)

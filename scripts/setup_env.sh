@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) and install the project with its dev extra.
+# Create .venv (if missing) and install the project with its dev, tensorboard and bench
+# extras (MINESAR_EXTRAS overrides the list, e.g. MINESAR_EXTRAS=dev for a lean install).
 # Sourced by test.sh and launch_local.sh so both work on a fresh clone.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,6 +16,6 @@ if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
     "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
     # torch first and pinned, so nothing can pull a CUDA build.
     "$VENV/bin/python" -m pip install -q "torch==2.13.0"
-    "$VENV/bin/python" -m pip install -q -e "$ROOT[dev]"
+    "$VENV/bin/python" -m pip install -q -e "$ROOT[${MINESAR_EXTRAS:-dev,tensorboard,bench}]"
     touch "$STAMP"
 fi
