@@ -7,9 +7,16 @@ never leaves a half-written ``latest.pt``.
 
 Layout of ``<run>/checkpoints/``: ``latest.pt`` after every save, plus
 ``ckpt-<update:08d>.pt`` every ``every`` updates, of which the newest ``keep`` are kept.
+
+Resume survives damage (`CheckpointManager.load_for_resume`): a ``latest.pt`` that is
+truncated, corrupt or not a checkpoint is passed over for the newest readable numbered
+one, with a warning naming both files and the env steps lost (the last metrics line's
+count minus the fallback's); when none is readable, one ``ValueError`` line lists them.
 """
 from __future__ import annotations
 
+import json
+import logging
 import random
 from pathlib import Path
 from typing import Any, Mapping
@@ -24,6 +31,8 @@ from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, 
 
 CHECKPOINT_FORMAT_VERSION = 1
 LATEST = "latest.pt"
+_REQUIRED = ("trainers", "stage", "counters", "rng", "config")
+log = logging.getLogger("minesar.learner")
 
 
 def capture_rng() -> dict[str, Any]:
@@ -76,15 +85,40 @@ def save_checkpoint(path: str | Path, ckpt: Mapping[str, Any]) -> Path:
     return atomic_torch_save(to_safe(dict(ckpt)), path)
 
 
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:160] if text else ''}"
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint file; ``ValueError`` (one line) for a damaged or foreign one."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    ckpt = from_safe(safe_torch_load(path))
+    try:
+        ckpt = from_safe(safe_torch_load(path))
+    except Exception as e:  # truncated zip, corrupt pickle, unsafe content, ...
+        raise ValueError(f"{path}: not a readable checkpoint ({_one_line(e)})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format_version") != CHECKPOINT_FORMAT_VERSION:
         got = ckpt.get("format_version") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise ValueError(f"{path}: checkpoint format_version {got!r}, this code reads {CHECKPOINT_FORMAT_VERSION}")
+    missing = [k for k in _REQUIRED if k not in ckpt]
+    if missing or not isinstance(ckpt.get("counters"), dict):
+        raise ValueError(f"{path}: not a complete checkpoint (missing {missing or ['counters']})")
     return ckpt
+
+
+def last_metrics_env_steps(metrics_path: str | Path) -> int | None:
+    """``env_steps`` of the last readable line of a metrics.jsonl (None if there is none)."""
+    p = Path(metrics_path)
+    if not p.is_file():
+        return None
+    for line in reversed(p.read_text(errors="replace").splitlines()):
+        try:
+            return int(json.loads(line)["env_steps"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return None
 
 
 class CheckpointManager:
@@ -116,3 +150,32 @@ class CheckpointManager:
 
     def load_latest(self) -> dict[str, Any] | None:
         return load_checkpoint(self.latest_path) if self.latest_path.is_file() else None
+
+    def load_for_resume(self, metrics_path: str | Path | None = None) -> tuple[dict[str, Any], Path, str | None]:
+        """``(checkpoint, its path, warning or None)``: ``latest.pt``, or, when it is missing
+        or damaged, the newest readable numbered checkpoint. ``FileNotFoundError`` when there
+        is no checkpoint at all, a one-line ``ValueError`` when none is readable."""
+        candidates = ([self.latest_path] if self.latest_path.is_file() else []) + self.numbered()[::-1]
+        if not candidates:
+            raise FileNotFoundError(f"--resume: no checkpoint in {self.directory}")
+        problems: list[str] = []
+        for path in candidates:
+            try:
+                ck = load_checkpoint(path)
+            except ValueError as e:
+                problems.append(f"{path.name} ({str(e).split(': ', 1)[-1]})")
+                continue
+            if path == self.latest_path:
+                return ck, path, None
+            steps = int(ck["counters"].get("env_steps", 0))
+            last = last_metrics_env_steps(metrics_path) if metrics_path else None
+            lost = "unknown" if last is None else str(max(0, last - steps))
+            what = (f"{self.latest_path.name} unreadable: {problems[0]}" if problems
+                    else f"no {self.latest_path.name}")
+            if len(problems) > 1:
+                what += f"; also unreadable: {', '.join(problems[1:])}"
+            warning = (f"--resume: {what}; resuming from {path} at env step {steps}; "
+                       f"env steps lost: {lost} (the last metrics line had {last if last is not None else 'none'})")
+            log.warning("%s", warning)
+            return ck, path, warning
+        raise ValueError(f"--resume: no readable checkpoint in {self.directory}: {'; '.join(problems)}")

@@ -29,7 +29,7 @@ from learner.ppo import AgentTrainer
 from learner.stage import StageController
 from learner.tensorboard import TensorBoardLog
 from minesar.nn.policy import save_policy
-from minesar.rollout import EpisodeStat, Segment
+from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment
 from minesar.sim.spec import AGENTS
 
 log = logging.getLogger("minesar.learner")
@@ -82,11 +82,14 @@ class LearnerCore:
         self.ckpt = CheckpointManager(self.run_dir / "checkpoints", config.checkpoint_every, config.keep_checkpoints)
         self.counters: dict[str, Any] = {"env_steps": 0, "uav_steps": 0, "ugv_steps": 0, "version": 0,
                                          "updates": 0, "wall_s": 0.0, "episodes": 0}
+        self.resume_note: dict[str, Any] = {}
+        saved_buffers: Mapping[str, Any] = {}
         if resume:
-            ck = self.ckpt.load_latest()
-            if ck is None:
-                raise FileNotFoundError(f"--resume: no checkpoint at {self.ckpt.latest_path}")
+            ck, ck_path, warning = self.ckpt.load_for_resume(self.run_dir / "metrics.jsonl")
             self.counters.update(restore_checkpoint(ck, self.trainers, self.stage_ctl))
+            saved_buffers = ck.get("buffers") or {}
+            # the first metrics line after a resume says where from (and what a fallback lost)
+            self.resume_note = {"resumed_from": ck_path.name, **({"resume_warning": warning} if warning else {})}
             log.info("resumed %s at update %d, env step %d, stage %d (counter %d)", self.run_dir,
                      self.counters["updates"], self.counters["env_steps"], self.stage_ctl.stage, self.stage_ctl.counter)
         elif (self.run_dir / "checkpoints" / "latest.pt").exists():
@@ -101,11 +104,27 @@ class LearnerCore:
         self._last_update_steps = self.counters["env_steps"]
         self.buffers: dict[str, list[Segment]] = {a: [] for a in AGENTS}
         self.buffered: dict[str, int] = {a: 0 for a in AGENTS}
+        self._restore_buffers(saved_buffers)
         self.windows: dict[str, _AgentWindow] = {a: _AgentWindow() for a in AGENTS}
         self.ingest = {"samples": 0, "dropped_stale": 0, "dropped_stage": 0, "bytes": 0}
         self.lags: list[int] = []
         self.per_actor: dict[str, int] = defaultdict(int)
-        self._pending_uav_returns: list[float] = []
+        self._pending_uav_returns: list[float] = list(saved_buffers.get("pending_uav_returns", []))
+
+    # Samples are counted (env_steps, Algorithm 1) when they arrive, so samples buffered for the
+    # next update are saved with the checkpoint and come back on resume: none is counted and lost.
+    def _buffers_state(self) -> dict[str, Any]:
+        return {"segments": {a: [{f: getattr(s, f) for f in SEGMENT_ARRAYS} | {
+                    "agent": s.agent, "policy_version": s.policy_version, "stage": s.stage}
+                    for s in self.buffers[a]] for a in AGENTS},
+                "pending_uav_returns": list(self._pending_uav_returns)}
+
+    def _restore_buffers(self, state: Mapping[str, Any]) -> None:
+        for a, segs in (state.get("segments") or {}).items():
+            for d in segs:
+                seg = Segment(episodes=[], **d)
+                self.buffers[a].append(seg)
+                self.buffered[a] += len(seg)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -204,6 +223,8 @@ class LearnerCore:
             "per_actor_samples": dict(self.per_actor),
         })
         m.update(self.meta)
+        m.update(self.resume_note)
+        self.resume_note = {}
         m.update(extra or {})
         for a in AGENTS:
             for k, v in self.windows[a].summary().items():
@@ -230,6 +251,7 @@ class LearnerCore:
         # policies in the format minesar.nn reads, so evaluation/export need no learner code
         ck["policies"] = self.policy_states()
         ck["meta"] = dict(self.meta)
+        ck["buffers"] = self._buffers_state()
         path = self.ckpt.save(ck, int(self.counters["updates"]))
         pol_dir = self.run_dir / "policies"
         for a in AGENTS:

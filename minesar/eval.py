@@ -36,25 +36,66 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
+def _one_line(text: str) -> str:
+    lines = str(text).strip().splitlines()
+    return lines[0][:300] if lines else ""
+
+
+def _read_checkpoint(p: Path) -> dict[str, Any]:
+    """A learner checkpoint's dict; one-line ``ValueError`` for a damaged or foreign file."""
+    try:
+        raw = from_safe(safe_torch_load(p))
+    except Exception as e:  # truncated zip, corrupt pickle, not a torch file
+        raise ValueError(f"{p}: not a readable checkpoint ({type(e).__name__}: {_one_line(str(e))[:160]})") from None
+    if not isinstance(raw, dict) or "policies" not in raw:
+        raise ValueError(f"{p}: not a MineSAR learner checkpoint (no 'policies')")
+    return raw
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """The file or policy folder to evaluate. A run folder means its ``checkpoints/latest.pt``;
+    when that is damaged, the newest readable ``ckpt-*.pt`` beside it, with a warning on stderr
+    naming both; when none is readable, a one-line ``ValueError``."""
+    p = Path(path)
+    ck_dir = p / "checkpoints"
+    if not (p.is_dir() and ck_dir.is_dir()):
+        return p
+    candidates = [ck_dir / "latest.pt"] if (ck_dir / "latest.pt").is_file() else []
+    candidates += sorted(ck_dir.glob("ckpt-*.pt"))[::-1]
+    if not candidates:
+        return p
+    problems: list[str] = []
+    for c in candidates:
+        try:
+            raw = _read_checkpoint(c)
+        except ValueError as e:
+            problems.append(_one_line(str(e)))
+            continue
+        if problems:
+            steps = raw.get("counters", {}).get("env_steps", "?") if isinstance(raw.get("counters"), dict) else "?"
+            print(f"warning: {problems[0]}; evaluating {c} instead (env step {steps})", file=sys.stderr)
+        return c
+    raise ValueError(f"{p}: no readable checkpoint: {'; '.join(problems)}")
+
+
 def load_agents(path: str | Path) -> tuple[dict[str, Policy], int]:
     """Policies and the stage they were trained to, from a checkpoint, run folder or policy folder."""
-    p = Path(path)
-    if p.is_dir() and (p / "checkpoints" / "latest.pt").is_file():
-        p = p / "checkpoints" / "latest.pt"
+    p = resolve_checkpoint(path)
     if p.is_dir():
-        pols = {a: load_policy(p / f"{a}.pt", a) for a in AGENTS if (p / f"{a}.pt").is_file()}
+        try:
+            pols = {a: load_policy(p / f"{a}.pt", a) for a in AGENTS if (p / f"{a}.pt").is_file()}
+        except ValueError as e:
+            raise ValueError(_one_line(str(e))) from None
         if "uav" not in pols:
             raise FileNotFoundError(f"{p}: no uav.pt policy file")
         return pols, max(pol.stage for pol in pols.values())
     if not p.is_file():
         raise FileNotFoundError(f"checkpoint not found: {p}")
+    raw = _read_checkpoint(p)
     try:
-        raw = from_safe(safe_torch_load(p))
-    except Exception as e:
-        raise ValueError(f"{p}: not a readable checkpoint ({e})") from e
-    if not isinstance(raw, dict) or "policies" not in raw:
-        raise ValueError(f"{p}: not a MineSAR learner checkpoint (no 'policies')")
-    pols = {a: Policy.from_state(st, a, source=str(p)) for a, st in raw["policies"].items()}
+        pols = {a: Policy.from_state(st, a, source=str(p)) for a, st in raw["policies"].items()}
+    except (ValueError, KeyError, TypeError, RuntimeError) as e:
+        raise ValueError(f"{p}: policies do not load ({_one_line(str(e))})") from None
     return pols, int(raw["stage"]["stage"]) if isinstance(raw.get("stage"), dict) and "stage" in raw["stage"] else max(
         pol.stage for pol in pols.values())
 
@@ -114,6 +155,7 @@ def _episodes(args: tuple) -> list[dict[str, Any]]:
 
 def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
              seed: int = 0, stage: int | None = None, randomize_layout: bool = False) -> dict[str, Any]:
+    checkpoint = resolve_checkpoint(checkpoint)  # once: the workers read the same file
     policies, trained_stage = load_agents(checkpoint)
     stage = stage or trained_stage
     if stage == 2 and "ugv" not in policies:
