@@ -142,7 +142,9 @@ class Actor:
                     sps = (col.env_steps - steps0) / max(1e-9, now - t0)
                     status_pub.put(encode_status(o.run_id, o.actor_id, env_steps=col.env_steps,
                                                  episodes=len(stats), sps=sps, policy_version=self.version,
-                                                 extra={"bad_weights": self.bad_weights}))
+                                                 extra={"bad_weights": self.bad_weights,
+                                                        "randomize_layout": int(bool(
+                                                            o.env_overrides.get("randomize_layout")))}))
                     last_status = now
         finally:
             try:

@@ -168,6 +168,7 @@ def _build(cls: type, data: Any, prefix: str, base: Any) -> Any:
 def config_from_dict(data: Mapping[str, Any] | None) -> TrainerConfig:
     """Validate and build; missing keys take the defaults (the paper's values)."""
     data = dict(data or {})
+    data.pop("provenance", None)  # written by the learner into a run's config.yaml: a record, not a setting
     base = default_config()
     top_allowed = sorted([f.name for f in dataclasses.fields(TrainerConfig)])
     for k in data:
@@ -210,8 +211,13 @@ def config_to_dict(cfg: TrainerConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
-def save_config(cfg: TrainerConfig, path: str | Path) -> Path:
+def save_config(cfg: TrainerConfig, path: str | Path, provenance: Mapping[str, Any] | None = None) -> Path:
+    """Write ``cfg`` as YAML; ``provenance`` (env options, versions, command line) goes under a
+    ``provenance:`` key that `load_config` skips, so the file both records and reloads the run."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+    d = config_to_dict(cfg)
+    if provenance:
+        d["provenance"] = dict(provenance)
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
     return path

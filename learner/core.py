@@ -66,7 +66,8 @@ class _AgentWindow:
 
 class LearnerCore:
     def __init__(self, config: TrainerConfig, run_dir: str | Path, resume: bool = False,
-                 meta: Mapping[str, Any] | None = None, device: str = "cpu", tensorboard: bool = True) -> None:
+                 meta: Mapping[str, Any] | None = None, device: str = "cpu", tensorboard: bool = True,
+                 env: Mapping[str, Any] | None = None) -> None:
         """``device``: where the updates run ("cpu", "cuda", "cuda:1"; checked here so a
         wrong one fails before any process starts). ``tensorboard``: also write the metrics
         as TensorBoard events under the run folder when the package is installed."""
@@ -95,7 +96,8 @@ class LearnerCore:
         elif (self.run_dir / "checkpoints" / "latest.pt").exists():
             raise FileExistsError(f"run {self.run_dir} already has checkpoints: pass --resume or pick a new --run-id")
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        save_config(config, self.run_dir / "config.yaml")
+        self.provenance = run_provenance(config, env)
+        save_config(config, self.run_dir / "config.yaml", provenance=self.provenance)
         self.metrics_path = self.run_dir / "metrics.jsonl"
         self.tb = TensorBoardLog(self.run_dir, enabled=tensorboard,
                                  purge_step=self.env_steps if resume else None)
@@ -225,6 +227,9 @@ class LearnerCore:
         m.update(self.meta)
         m.update(self.resume_note)
         self.resume_note = {}
+        if self.provenance is not None:  # the first line this process writes says how the run is trained
+            m["provenance"] = self.provenance
+            self.provenance = None
         m.update(extra or {})
         for a in AGENTS:
             for k, v in self.windows[a].summary().items():
@@ -259,6 +264,22 @@ class LearnerCore:
             save_policy(pol_dir / f"{a}.pt", a, t.model, t.normalizer, policy_version=self.version,
                         stage=self.stage, run=str(self.run_dir.name), env_steps=self.env_steps)
         return path
+
+
+def run_provenance(config: TrainerConfig, env: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Every option that changes training, in one place: env (layout, randomisation and its
+    ranges), stage flags, curiosity per agent, seed, the command line and code versions."""
+    import sys
+    from minesar.provenance import versions
+    s = config.stage
+    return {
+        "env": dict(env) if env is not None else {"layout": "set by each actor (see actor_status)"},
+        "stage": {"single_stage": s.single_stage, "promote": s.promote, "window": s.window,
+                  "threshold": s.threshold, "count": s.count},
+        "curiosity_enabled": {a: c.curiosity_enabled for a, c in config.agents.items()},
+        "seed": config.seed, "max_steps": config.max_steps, "max_policy_lag": config.max_policy_lag,
+        "argv": list(sys.argv), "versions": versions(),
+    }
 
 
 def check_device(device: str | torch.device) -> torch.device:

@@ -66,7 +66,12 @@ class LocalTrainer:
             raise ValueError(f"--envs {num_envs} must be >= --workers {workers}")
         self.cfg, self.layout, self.num_envs, self.workers = cfg, layout, num_envs, workers
         self.env_overrides = env_overrides
-        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"layout": layout, "envs": num_envs},
+        from minesar.provenance import env_provenance
+        randomize = bool((env_overrides or {}).get("randomize_layout"))
+        self.core = LearnerCore(cfg, run_dir, resume=resume,
+                                meta={"layout": layout, "randomize_layout": randomize, "envs": num_envs},
+                                env={**env_provenance(layout, randomize),
+                                     "envs": num_envs, "workers": workers},
                                 device=device, tensorboard=tensorboard)
         self.ctx = mp.get_context("spawn")
         self.stop = self.ctx.Event()

@@ -98,7 +98,8 @@ class LearnerService:
             return
         with self._lock:
             self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
-                                        "bad_weights": int(st.extra.get("bad_weights", 0))}
+                                        "bad_weights": int(st.extra.get("bad_weights", 0)),
+                                        "randomize_layout": bool(st.extra.get("randomize_layout", 0))}
 
     def _on_query(self, query) -> None:
         data = self._latest
