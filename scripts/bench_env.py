@@ -1,10 +1,13 @@
 #!/usr/bin/env python
 """Env speed against the raw pymunk work one step needs, measured in one run.
 
-Prints two-agent (stage 2) env steps/s with the MAVLink path on, the rate of the
-pymunk floor (the same number of segment queries per step as the env made, plus one
-space step), their ratio (goal >= 0.5), the rate with the MAVLink bytes bypassed,
-and resident memory per env.
+Prints two-agent (stage 2) env steps/s with the MAVLink path on, with the world's fast
+queries (the default) and with its reference path (``MineWorld(fast=False)``: pymunk's
+public API, separate wall and rock queries), interleaved in one run; the pymunk floor
+with only the queries the paper's sensors and contact checks need (one per beam: 9
+forward + 7 down + 19 UGV, plus one swept body query per vehicle = 37, plus one space
+step) and with as many queries as the env made; the ratios (goal >= 0.8 of the
+needed-queries floor); the rate with the MAVLink bytes bypassed; memory per env.
 
     .venv/bin/python scripts/bench_env.py [--steps 20000] [--layout original]
 """
@@ -24,8 +27,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from minesar.sim import make_env  # noqa: E402
 
 
-def env_rate(layout: str, steps: int, mavlink: bool, seed: int = 0) -> tuple[float, float]:
+def env_rate(layout: str, steps: int, mavlink: bool, seed: int = 0, fast: bool = True) -> tuple[float, float]:
+    from minesar.sim.world import MineWorld
     env = make_env(layout, stage=2, seed=seed, mavlink=mavlink)
+    if not fast:
+        env.world = MineWorld(env.layout, fast=False)
     rng = np.random.default_rng(seed)
     uav_acts = rng.uniform(-0.25, 0.25, (steps, 4))
     uav_acts[:, 3] += 0.05
@@ -86,21 +92,45 @@ def rss_per_env(layout: str, n: int = 20) -> float:
     return (after - before) / n
 
 
+def needed_queries() -> int:
+    """Segment queries the paper's sensors and contact checks need per two-agent step."""
+    from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_BEAM_ANGLES_DEG
+    return len(UAV_FORWARD_BEAM_ANGLES_DEG) + len(UAV_DOWN_BEAM_ANGLES_DEG) + len(UGV_BEAM_ANGLES_DEG) + 2
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--layout", default="original")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of each measurement (default: %(default)s)")
     args = ap.parse_args()
-    env_sps, qps = env_rate(args.layout, args.steps, mavlink=True)
-    floor_sps = floor_rate(args.layout, args.steps, qps)
-    raw_sps, _ = env_rate(args.layout, args.steps, mavlink=False)
+    n = max(1, args.steps // args.rounds)
+    rates: dict[str, list[float]] = {k: [] for k in ("fast", "ref", "raw", "floor_need", "floor_env")}
+    qps = {"fast": 0.0, "ref": 0.0}
+    need = needed_queries()
+    for r in range(args.rounds):  # interleaved: load from other processes hits every variant alike
+        sps, qps["fast"] = env_rate(args.layout, n, mavlink=True, seed=r)
+        rates["fast"].append(sps)
+        sps, qps["ref"] = env_rate(args.layout, n, mavlink=True, seed=r, fast=False)
+        rates["ref"].append(sps)
+        rates["raw"].append(env_rate(args.layout, n, mavlink=False, seed=r)[0])
+        rates["floor_need"].append(floor_rate(args.layout, n, need, seed=r))
+        rates["floor_env"].append(floor_rate(args.layout, n, qps["ref"], seed=r))
+    m = {k: float(np.median(v)) for k, v in rates.items()}
     mem = rss_per_env(args.layout)
-    print(f"layout={args.layout} steps={args.steps} (stage 2, both agents acting)")
-    print(f"env steps/s (MAVLink on)        {env_sps:10.0f}")
-    print(f"env steps/s (MAVLink bypassed)  {raw_sps:10.0f}   MAVLink cost {1e6 / env_sps - 1e6 / raw_sps:6.1f} us/step")
-    print(f"pymunk floor steps/s            {floor_sps:10.0f}   ({qps:.1f} segment queries + 1 space step per env step)")
-    print(f"ratio env/floor                 {env_sps / floor_sps:10.2f}   (goal >= 0.50)")
-    print(f"resident memory per env         {mem / 1024:10.0f} KiB")
+    print(f"layout={args.layout} steps={n} x {args.rounds} rounds (stage 2, both agents acting), "
+          f"{os.cpu_count()} cpus, load avg {', '.join(f'{x:.1f}' for x in os.getloadavg())}; medians")
+    print(f"env steps/s (MAVLink on, fast world)       {m['fast']:10.0f}   ({qps['fast']:.1f} segment queries/step)")
+    print(f"env steps/s (MAVLink on, reference world)  {m['ref']:10.0f}   ({qps['ref']:.1f} segment queries/step)   "
+          f"fast/reference x{m['fast'] / m['ref']:.2f}")
+    print(f"env steps/s (MAVLink bypassed, fast)       {m['raw']:10.0f}   MAVLink cost {1e6 / m['fast'] - 1e6 / m['raw']:6.1f} us/step")
+    print(f"pymunk floor, needed queries               {m['floor_need']:10.0f}   ({need} segment queries + 1 space step)")
+    print(f"pymunk floor, the reference env's queries  {m['floor_env']:10.0f}   ({qps['ref']:.1f} segment queries + 1 space step)")
+    print(f"ratio env/floor (needed queries)           {m['fast'] / m['floor_need']:10.2f}   (goal >= 0.80); "
+          f"reference world {m['ref'] / m['floor_need']:.2f}")
+    print(f"ratio env/floor (env's own query count)    {m['fast'] / m['floor_env']:10.2f}   (the old measure; "
+          f"reference world {m['ref'] / m['floor_env']:.2f})")
+    print(f"resident memory per env                    {mem / 1024:10.0f} KiB")
     return 0
 
 

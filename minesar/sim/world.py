@@ -94,6 +94,7 @@ class MineWorld:
         self._cspace = self.space._space
         self._cinfo = _ffi.new("cpSegmentQueryInfo *")
         self._c = {name: _c_filter(getattr(self, name)) for name in ("_f_tall", "_f_rock", "_f_victim", "_f_tall_rock")}
+        self._tilt_cached, self._tan_t, self._cos_t = float("nan"), 0.0, 1.0
         self.space.step(1e-3)  # index the static shapes once
 
     def _first(self, start: tuple[float, float], end: tuple[float, float], radius: float, name: str) -> float | None:
@@ -150,6 +151,26 @@ class MineWorld:
         """Horizontal beams at ``height``: normalised distance per beam (1.0 = nothing within range)."""
         res = out if out is not None else []
         res.clear()
+        if self.fast:
+            # one query per beam (no rocks in the way, or all of them block): the loop calls
+            # Chipmunk directly; the rock-height case goes through first_hit
+            if not self.rock_shapes or height >= self.max_rock_height:
+                cf = self._c["_f_tall"]
+            elif height < self.min_rock_height:
+                cf = self._c["_f_tall_rock"]
+            else:
+                cf = None
+            if cf is not None:
+                q, sp, info, null = _lib.cpSpaceSegmentQueryFirst, self._cspace, self._cinfo, _ffi.NULL
+                cos, sin = math.cos, math.sin
+                for a in angles_rad:
+                    t = heading + a
+                    if q(sp, (x, y), (x + max_range * cos(t), y + max_range * sin(t)), 0.0, cf, info) == null:
+                        res.append(1.0)
+                    else:
+                        res.append(info.alpha)
+                self.counters.segment_queries += len(angles_rad)
+                return res
         for a in angles_rad:
             t = heading + a
             res.append(self.first_hit((x, y), (x + max_range * math.cos(t), y + max_range * math.sin(t)), height))
@@ -159,8 +180,10 @@ class MineWorld:
                   max_range: float) -> tuple[float, bool]:
         """One beam tilted ``tilt`` rad below the horizontal from altitude ``altitude``.
         Returns (3-D distance / max_range clipped to 1, hit the victim?)."""
-        tan_t = math.tan(tilt)
-        planar_max = max_range * math.cos(tilt)
+        if tilt != self._tilt_cached:  # the tilt is a layout constant: its trigonometry once
+            self._tilt_cached, self._tan_t, self._cos_t = tilt, math.tan(tilt), math.cos(tilt)
+        tan_t, cos_t = self._tan_t, self._cos_t
+        planar_max = max_range * cos_t
         ground = altitude / tan_t if altitude > 0 else 0.0
         s_end = min(planar_max, ground)
         if s_end <= 1e-9:
@@ -192,7 +215,7 @@ class MineWorld:
         vx, vy = self.victim_xy
         # the victim is out of this beam's reach: skip the query (its answer would be "no hit")
         if (vx - x) ** 2 + (vy - y) ** 2 > (s_end + self.layout.victim_radius) ** 2:
-            return (min(s_hit / math.cos(tilt) / max_range, 1.0), False)
+            return (min(s_hit / cos_t / max_range, 1.0), False)
         self.counters.segment_queries += 1
         va = self._first((x, y), (ex, ey), 0.0, "_f_victim")
         if va is not None:
@@ -203,7 +226,7 @@ class MineWorld:
             inside = (px - vx) ** 2 + (py - vy) ** 2 <= self.layout.victim_radius ** 2 + 1e-9
             if (s_v == s_in or inside) and s_v < s_hit:
                 s_hit, victim = s_v, True
-        dist3 = s_hit / math.cos(tilt)
+        dist3 = s_hit / cos_t
         return (min(dist3 / max_range, 1.0), victim)
 
     def body_collides(self, a: tuple[float, float], b: tuple[float, float], radius: float,
