@@ -17,6 +17,26 @@ from typing import Any, Mapping
 import numpy as np
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+_BLAS_LIMITED = False
+
+
+def single_thread_blas() -> None:
+    """Keep numpy's BLAS on one thread in this process (once; later calls do nothing).
+
+    Why: OpenBLAS threads a 16x256 @ 256x256 product over every core and then spins; on a
+    machine whose cores already run envs and the learner that makes one call ~8x slower
+    (measured 211 us against 27 us) and steals the learner's core. Actors act on small
+    batches: one thread is the fast choice. torch's own thread pool is unaffected.
+    """
+    global _BLAS_LIMITED
+    if _BLAS_LIMITED:
+        return
+    _BLAS_LIMITED = True
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a core dependency; without it numpy keeps its default
+        return
+    threadpool_limits(1, user_api="blas")
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from minesar.nn.fast import NumpyPolicyNet
+from minesar.nn.fast import NumpyPolicyNet, single_thread_blas
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, to_safe
@@ -143,6 +143,7 @@ class Policy:
         self.backend = "auto"
         self.rng = np.random.default_rng()
         self._fast = NumpyPolicyNet(self.model.state_dict(), self.model.net_kwargs)
+        single_thread_blas()
 
     def seed(self, seed: int | None) -> None:
         """Seed the sampler of the numpy path (the torch path draws from torch's global RNG)."""
