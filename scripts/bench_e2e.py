@@ -1,0 +1,102 @@
+#!/usr/bin/env python
+"""End-to-end stage-1 env steps/s (updates included) of this tree against a baseline revision, interleaved.
+
+The baseline is exported with ``git archive REV`` into a temporary folder (the shared
+working tree is not touched) and both trees run the same command alternately, ``--rounds``
+times each, so load from other processes hits both alike:
+
+    python -m learner --local --envs E --workers W --stage1-only --max-minutes S/60
+
+The rate is samples ingested per second between updates after the first 20 % of the run
+(start-up excluded), from each run's metrics.jsonl. Printed: each run, the medians, the
+ratio this/baseline, and the load average.
+
+    .venv/bin/python scripts/bench_e2e.py [--baseline aca256a] [--seconds 40] [--rounds 2]
+        [--envs 16] [--workers 1,2] [--out docs/results/bench_e2e.txt]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _load() -> str:
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def export(rev: str, dest: Path) -> None:
+    data = subprocess.run(["git", "archive", "--format=tar", rev], cwd=ROOT, check=True, capture_output=True).stdout
+    tar = dest.with_suffix(".tar")
+    tar.write_bytes(data)
+    with tarfile.open(tar) as t:
+        t.extractall(dest, filter="data")
+    tar.unlink()
+
+
+def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict[str, float]:
+    run_dir = runs / f"r{time.monotonic_ns()}"
+    cmd = [PY, "-m", "learner", "--local", "--envs", str(envs), "--workers", str(workers), "--stage1-only",
+           "--config", str(tree / "configs" / "paper.yaml"), "--run-id", run_dir.name, "--runs-dir", str(runs),
+           "--quiet", "--max-minutes", str(seconds / 60)]
+    if (tree / "learner" / "tensorboard.py").exists():
+        cmd.append("--no-tensorboard")
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   timeout=seconds + 180, check=True)
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    rows = [r for r in rows if r["wall_s"] >= 0.2 * seconds]
+    if len(rows) < 2:
+        return {"rate": float("nan"), "update_s": float("nan")}
+    rate = sum(r["samples_ingested"] for r in rows[1:]) / (rows[-1]["wall_s"] - rows[0]["wall_s"])
+    return {"rate": rate, "update_s": statistics.mean(r["update_s"] for r in rows)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", default="aca256a", help="git revision to compare against (default: %(default)s)")
+    ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--envs", type=int, default=16)
+    ap.add_argument("--workers", default="1,2", help="comma list of worker counts (default: %(default)s)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    lines = [f"bench_e2e: this tree vs {args.baseline}, stage 1, {args.envs} envs, {args.seconds:.0f} s per run, "
+             f"{args.rounds} interleaved rounds, {os.cpu_count()} cpus, load avg at start {_load()}"]
+    print(lines[0], flush=True)
+    with tempfile.TemporaryDirectory(prefix="bench_e2e_") as d:
+        tmp = Path(d)
+        base = tmp / "base"
+        export(args.baseline, base)
+        trees = {"baseline": base, "this": ROOT}
+        for w in [int(x) for x in args.workers.split(",")]:
+            got: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
+            for r in range(args.rounds):
+                for k in (list(trees) if r % 2 == 0 else list(trees)[::-1]):
+                    res = run(trees[k], tmp / "runs", args.envs, w, args.seconds)
+                    got[k].append(res)
+                    print(f"  workers {w} round {r} {k:<8}: {res['rate']:7.0f} env steps/s, mean update "
+                          f"{res['update_s']:.2f} s (load {_load()})", flush=True)
+            med = {k: statistics.median(x["rate"] for x in v) for k, v in got.items()}
+            upd = {k: statistics.median(x["update_s"] for x in v) for k, v in got.items()}
+            lines.append(f"workers {w}: baseline {med['baseline']:7.0f} env steps/s (update {upd['baseline']:.2f} s), "
+                         f"this {med['this']:7.0f} (update {upd['this']:.2f} s): x{med['this'] / med['baseline']:.2f}")
+    lines.append(f"load avg at end {_load()}")
+    print("\n".join(lines))
+    if args.out:
+        Path(args.out).write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
