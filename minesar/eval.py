@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import multiprocessing as mp
 import sys
 import time
@@ -23,17 +22,7 @@ import numpy as np
 from minesar.nn.policy import Policy, load_policy
 from minesar.nn.serialize import from_safe, safe_torch_load
 from minesar.sim.spec import AGENTS
-
-
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for k successes in n trials (good near 0 and 1, unlike the normal one)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = k / n
-    d = 1.0 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
+from minesar.stats import wilson_interval  # noqa: F401  (re-exported: minesar.eval.wilson_interval)
 
 
 def _one_line(text: str) -> str:

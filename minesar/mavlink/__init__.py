@@ -12,10 +12,13 @@ from .commands import (
     action_to_command,
     command_to_action,
 )
+from ._link import FrameReader, FrameWriter, signing_timestamp_now
 from .telemetry import (
     OBSTACLE_SECTORS,
     UINT16_UNKNOWN,
+    Attitude,
     AttitudeQuaternion,
+    DistanceReading,
     DownBeams,
     LandingTarget,
     LocalPositionNED,
@@ -24,11 +27,18 @@ from .telemetry import (
     Telemetry,
     TelemetryDecoder,
     TelemetryEncoder,
+    beam_quaternion,
     beam_to_landing_angles,
     landing_angles_to_beam,
 )
 
 __all__ = [
+    "FrameReader",
+    "FrameWriter",
+    "signing_timestamp_now",
+    "Attitude",
+    "DistanceReading",
+    "beam_quaternion",
     "TYPE_MASK_IGNORE_ATTITUDE",
     "CommandDecoder",
     "CommandEncoder",

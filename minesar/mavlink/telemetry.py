@@ -10,6 +10,11 @@ Messages (MAVLink 2, pymavlink ``common`` dialect) and their quantisation on the
   max_distance + 1 = nothing within range. Sent in MAV_FRAME_BODY_FRD.
 - LANDING_TARGET (#149): one per down beam that sees the victim: angle_x/angle_y of that beam
   (rad, float32) and the distance along it (m, float32).
+- ATTITUDE (#30): roll, pitch, yaw (rad, NED) and body rates as float32; the UGV's heading.
+- DISTANCE_SENSOR (#132): one per down-tilted beam, ``id`` = beam index, distance in uint16 cm
+  (max_distance + 1 = nothing within range), orientation MAV_SENSOR_ROTATION_CUSTOM with the
+  beam's direction as the quaternion (body FRD, zero rotation = along body x), as the
+  MAVLink spec asks for a custom orientation.
 
 Angles of beams follow MAVLink's body FRD convention: degrees clockwise from the nose seen
 from above (positive = to the right). A caller with counter-clockwise angles negates them.
@@ -30,6 +35,9 @@ __all__ = [
     "UINT16_UNKNOWN",
     "LocalPositionNED",
     "AttitudeQuaternion",
+    "Attitude",
+    "DistanceReading",
+    "beam_quaternion",
     "ObstacleSectors",
     "ObstacleScan",
     "LandingTarget",
@@ -50,6 +58,8 @@ _LocalPos = _M.MAVLink_local_position_ned_message
 _AttQ = _M.MAVLink_attitude_quaternion_message
 _Obstacle = _M.MAVLink_obstacle_distance_message
 _Landing = _M.MAVLink_landing_target_message
+_Att = _M.MAVLink_attitude_message
+_Dist = _M.MAVLink_distance_sensor_message
 
 
 def _finite(*vals: float) -> bool:
@@ -81,6 +91,39 @@ class AttitudeQuaternion:
     pitchspeed: float
     yawspeed: float
     time_boot_ms: int = 0
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """Euler attitude (rad, body FRD -> NED: roll, pitch, yaw clockwise from north) and body rates."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    rollspeed: float = 0.0
+    pitchspeed: float = 0.0
+    yawspeed: float = 0.0
+    time_boot_ms: int = 0
+
+
+@dataclass(frozen=True)
+class DistanceReading:
+    """One DISTANCE_SENSOR: ``distance_m`` is +inf when nothing is within ``max_distance_m``."""
+
+    sensor_id: int
+    distance_m: float
+    max_distance_m: float
+    orientation: int
+    quaternion: tuple[float, float, float, float]
+    time_boot_ms: int = 0
+
+
+def beam_quaternion(azimuth_deg: float, tilt_deg: float) -> tuple[float, float, float, float]:
+    """Body-FRD orientation (w, x, y, z) of a beam: yaw by ``azimuth_deg`` (clockwise), then
+    pitch ``tilt_deg`` down; it rotates body x onto the beam (DISTANCE_SENSOR's custom orientation)."""
+    a, t = math.radians(azimuth_deg) / 2, -math.radians(tilt_deg) / 2
+    ca, sa, ct, st = math.cos(a), math.sin(a), math.cos(t), math.sin(t)
+    return (ca * ct, -sa * st, ca * st, sa * ct)
 
 
 def _sector_index(angle_deg: float, increment_deg: float, offset_deg: float) -> int:
@@ -301,7 +344,7 @@ def _angle_between(u: tuple[float, float, float], v: tuple[float, float, float])
     return math.degrees(math.acos(max(-1.0, min(1.0, u[0] * v[0] + u[1] * v[1] + u[2] * v[2]))))
 
 
-Telemetry = Union[LocalPositionNED, AttitudeQuaternion, ObstacleScan, LandingTarget]
+Telemetry = Union[LocalPositionNED, AttitudeQuaternion, Attitude, ObstacleScan, DistanceReading, LandingTarget]
 
 
 class TelemetryEncoder:
@@ -364,6 +407,26 @@ class TelemetryEncoder:
         )
         return self._writer.pack(m)
 
+    def attitude(self, a: Attitude) -> bytes:
+        """ATTITUDE (#30): Euler angles and body rates (float32 on the wire)."""
+        if not _finite(a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed):
+            raise ValueError(f"non-finite attitude: {a!r}")
+        m = _Att(int(a.time_boot_ms) & 0xFFFFFFFF, a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed)
+        return self._writer.pack(m)
+
+    def distance_sensor(self, sensor_id: int, distance_m: float, max_distance_m: float,
+                        quaternion: tuple[float, float, float, float], time_boot_ms: int = 0,
+                        min_distance_m: float = 0.0) -> bytes:
+        """DISTANCE_SENSOR (#132), cm on the wire; a distance >= max (or inf) is max + 1 (out of range)."""
+        if not (_finite(max_distance_m, min_distance_m, *quaternion) and 0 <= min_distance_m < max_distance_m) \
+                or max_distance_m * 100 > _MAX_CM or math.isnan(distance_m):
+            raise ValueError(f"bad distance reading: {distance_m!r} in [{min_distance_m!r}, {max_distance_m!r}]")
+        hi, lo = int(round(max_distance_m * 100)), int(round(min_distance_m * 100))
+        cm = hi + 1 if distance_m >= max_distance_m else max(lo, min(hi, int(round(distance_m * 100))))
+        m = _Dist(int(time_boot_ms) & 0xFFFFFFFF, lo, hi, cm, _M.MAV_DISTANCE_SENSOR_LASER, int(sensor_id),
+                  _M.MAV_SENSOR_ROTATION_CUSTOM, 0, 0.0, 0.0, list(quaternion), 0)
+        return self._writer.pack(m)
+
     def landing_target(self, t: LandingTarget) -> bytes:
         """LANDING_TARGET (#149): angles and distance, plus the body-FRD position they imply."""
         if not _finite(t.angle_x, t.angle_y, t.distance) or t.distance < 0:
@@ -397,36 +460,56 @@ class TelemetryDecoder:
     def decode(self, data: bytes) -> list[Telemetry]:
         """Telemetry in ``data`` (0..n frames), in arrival order."""
         out: list[Telemetry] = []
-        rejected = self.rejected
         for m in self._reader.read(data):
-            if self.source_system is not None and m.get_srcSystem() != self.source_system:
-                rejected["wrong_source"] += 1
-                continue
-            tm = type(m)
-            item: Telemetry | None = None
-            if tm is _LocalPos:
-                if _finite(m.x, m.y, m.z, m.vx, m.vy, m.vz):
-                    item = LocalPositionNED(m.x, m.y, m.z, m.vx, m.vy, m.vz, m.time_boot_ms)
-            elif tm is _AttQ:
-                if _finite(m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed):
-                    item = AttitudeQuaternion(m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed, m.time_boot_ms)
-            elif tm is _Obstacle:
-                inc = m.increment_f if m.increment_f != 0 else float(m.increment)
-                if not (_finite(inc, m.angle_offset) and inc != 0 and m.max_distance > m.min_distance):
-                    rejected["bad_obstacle_geometry"] += 1
-                    continue
-                item = ObstacleScan(
-                    np.array(m.distances, dtype=np.uint16), float(inc), float(m.angle_offset),
-                    int(m.min_distance), int(m.max_distance), int(m.frame), int(m.time_usec),
-                )
-            elif tm is _Landing:
-                if _finite(m.angle_x, m.angle_y, m.distance):
-                    item = LandingTarget(m.angle_x, m.angle_y, m.distance, int(m.target_num), int(m.time_usec))
-            else:
-                self.ignored[m.get_type()] += 1
-                continue
-            if item is None:
-                rejected["nonfinite"] += 1
-            else:
+            item = self.convert(m)
+            if item is not None:
                 out.append(item)
         return out
+
+    def convert(self, m: mavlink2.MAVLink_message) -> Telemetry | None:
+        """One parsed message -> typed telemetry; None (and counted) for anything else or bad values.
+
+        For a receiver that parses frames itself (the flight bridge also handles HEARTBEAT,
+        COMMAND_ACK, STATUSTEXT)."""
+        rejected = self.rejected
+        if self.source_system is not None and m.get_srcSystem() != self.source_system:
+            rejected["wrong_source"] += 1
+            return None
+        tm = type(m)
+        item: Telemetry | None = None
+        if tm is _LocalPos:
+            if _finite(m.x, m.y, m.z, m.vx, m.vy, m.vz):
+                item = LocalPositionNED(m.x, m.y, m.z, m.vx, m.vy, m.vz, m.time_boot_ms)
+        elif tm is _AttQ:
+            if _finite(m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed):
+                item = AttitudeQuaternion(m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed, m.time_boot_ms)
+        elif tm is _Att:
+            if _finite(m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed):
+                item = Attitude(m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed, m.time_boot_ms)
+        elif tm is _Obstacle:
+            inc = m.increment_f if m.increment_f != 0 else float(m.increment)
+            if not (_finite(inc, m.angle_offset) and inc != 0 and m.max_distance > m.min_distance):
+                rejected["bad_obstacle_geometry"] += 1
+                return None
+            item = ObstacleScan(
+                np.array(m.distances, dtype=np.uint16), float(inc), float(m.angle_offset),
+                int(m.min_distance), int(m.max_distance), int(m.frame), int(m.time_usec),
+            )
+        elif tm is _Dist:
+            if m.max_distance <= m.min_distance:
+                rejected["bad_distance_geometry"] += 1
+                return None
+            q = tuple(float(v) for v in m.quaternion)
+            if _finite(*q):
+                d = math.inf if m.current_distance > m.max_distance else m.current_distance / 100.0
+                item = DistanceReading(int(m.id), d, m.max_distance / 100.0, int(m.orientation), q,  # type: ignore[arg-type]
+                                       int(m.time_boot_ms))
+        elif tm is _Landing:
+            if _finite(m.angle_x, m.angle_y, m.distance):
+                item = LandingTarget(m.angle_x, m.angle_y, m.distance, int(m.target_num), int(m.time_usec))
+        else:
+            self.ignored[m.get_type()] += 1
+            return None
+        if item is None:
+            rejected["nonfinite"] += 1
+        return item

@@ -1,0 +1,326 @@
+"""The companion-computer flight bridge: telemetry in, ONNX policies, setpoints out.
+
+Per vehicle, the bridge
+- builds the observation only from received telemetry (``minesar.mavlink.observation``, which
+  assembles it with the env's own functions);
+- acts once per telemetry tick (the vehicle's LOCAL_POSITION_NED closes a tick), stamping the
+  setpoint with the tick's time_boot_ms; the UGV waits (at most 50 ms) for the UAV's position of
+  the same tick, which its observation needs;
+- streams setpoints before asking for OFFBOARD (PX4 refuses OFFBOARD without a live stream),
+  arms, switches to OFFBOARD once per episode and never fights a mode change it did not ask for
+  (failsafe or operator);
+- holds the UAV (DO_SET_MODE HOLD, no more setpoints) when it arrives; stops sending when a
+  vehicle's telemetry is older than ``stale_s`` so the vehicle's own failsafe takes over, and
+  gives up (exit code 3) when a vehicle is silent for ``lost_s``.
+Episodes follow the SITL's STATUSTEXT announcements ("ep K ready|start|end ..."); a vehicle that
+never announces is flown as one sortie. No torch: onnxruntime, pymavlink, numpy.
+"""
+from __future__ import annotations
+
+import re
+import select
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from deploy import px4
+from deploy.link import UdpLink
+from deploy.manifest import UGV_FRAME, UGV_TYPE_MASK, load_manifest, ugv_command_table
+from deploy.runtime import OnnxPolicy
+from deploy.tlog import TlogWriter
+from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
+from minesar.mavlink.commands import CommandEncoder, CommandScales, action_to_command
+from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
+from minesar.mavlink.telemetry import LocalPositionNED
+from minesar.stats import percentile, wilson_interval
+
+M = mavlink2
+BRIDGE_SYSTEM, BRIDGE_COMPONENT = 255, M.MAV_COMP_ID_ONBOARD_COMPUTER
+_ANNOUNCE = re.compile(r"^ep (\d+) (ready|start|end)\b ?(.*)$")
+_UGV_WAIT_S = 0.05
+RETRY_S = 0.5
+
+
+class VehicleLost(RuntimeError):
+    """A vehicle stopped talking (or never started)."""
+
+
+@dataclass
+class VehicleSide:
+    """What the bridge knows of one vehicle and what it last sent it."""
+
+    name: str
+    link: UdpLink
+    system_id: int
+    reader: FrameReader
+    writer: FrameWriter
+    decoder: TelemetryDecoder
+    armed: bool = False
+    mode: int = -1
+    heard: float | None = None        # wall time of the last valid frame
+    telemetry: float | None = None    # wall time of the last telemetry item
+    acted_tick: int = -1
+    sending: bool = False             # streaming setpoints this episode
+    offboard_done: bool = False       # OFFBOARD reached (or asked and accepted) this episode
+    last_request: float = 0.0
+    requested_mode: int | None = None  # the DO_SET_MODE awaiting its ACK
+    setpoints_sent: int = 0
+    stale_reported: bool = False
+    acks: dict[int, int] = field(default_factory=dict)
+
+
+class FlightBridge:
+    def __init__(self, policy_dir: str | Path, uav: str, ugv: str | None = None, signing_key: bytes | None = None,
+                 episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
+                 lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print) -> None:
+        self.manifest = load_manifest(policy_dir)
+        d = Path(policy_dir)
+        agents = self.manifest["agents"]
+        geom = SensorGeometry.from_dict(self.manifest["sensors"])
+        self.scales = CommandScales.from_dict(agents["uav"]["action"]["command_scales"])
+        self.policies = {"uav": OnnxPolicy(d / agents["uav"]["model"]["file"], "uav")}
+        self.uav_obs = UAVObserver(geom)
+        self.ugv_obs = UGVObserver(geom)
+        self.sides: dict[str, VehicleSide] = {"uav": self._side("uav", uav, 1, signing_key)}
+        if ugv is not None:
+            if "ugv" not in agents:
+                raise ValueError(f"{policy_dir}: no UGV model in the manifest, cannot fly --ugv")
+            self.policies["ugv"] = OnnxPolicy(d / agents["ugv"]["model"]["file"], "ugv")
+            self.ugv_table = ugv_command_table(self.manifest)
+            self.sides["ugv"] = self._side("ugv", ugv, 2, signing_key)
+        self.uav_encoder = CommandEncoder(BRIDGE_SYSTEM, BRIDGE_COMPONENT, 1, 1, signing_key)
+        self.episodes_wanted = episodes
+        self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
+        self.tlog = TlogWriter(tlog) if tlog else None
+        self.log = log
+        self.running = False          # the world is stepping (prev actions advance with ticks)
+        self.announced = False        # the vehicle speaks the SITL's episode protocol
+        self.episode: int | None = None
+        self.results: list[dict[str, Any]] = []
+        self.latency_ms: dict[str, list[float]] = {a: [] for a in self.sides}
+        self.stop = False
+        self._reset_actions()
+        self._ugv_pending: tuple[int, float] | None = None
+
+    def _side(self, name: str, spec: str, sysid: int, key: bytes | None) -> VehicleSide:
+        return VehicleSide(name, UdpLink(spec), sysid, FrameReader(key), FrameWriter(BRIDGE_SYSTEM, BRIDGE_COMPONENT, key),
+                           TelemetryDecoder(source_system=sysid))
+
+    def _reset_actions(self) -> None:
+        self.uav_sent = np.zeros(4, np.float32)
+        self.uav_prev = np.zeros(4, np.float32)
+        self.ugv_sent = -1
+        self.ugv_prev = -1
+
+    # ------------------------------------------------------------------ sending
+    def _send(self, side: VehicleSide, frame: bytes) -> None:
+        side.link.send(frame)
+        if self.tlog:
+            self.tlog.write(frame)
+
+    def _command(self, side: VehicleSide, cmd: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        msg = M.MAVLink_command_long_message(side.system_id, 1, cmd, 0, *p)
+        self._send(side, side.writer.pack(msg))
+        side.last_request = time.monotonic()
+
+    def _send_uav(self, tick: int, t_recv: float) -> None:
+        obs = self.uav_obs.observation(self.uav_prev)
+        act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
+        self._send(self.sides["uav"], self.uav_encoder.encode(action_to_command(act, self.scales), tick & 0xFFFFFFFF))
+        self.latency_ms["uav"].append((time.perf_counter() - t_recv) * 1e3)
+        self.uav_sent = act
+        self.sides["uav"].setpoints_sent += 1
+
+    def _send_ugv(self, tick: int, t_recv: float) -> None:
+        side = self.sides["ugv"]
+        uav_pos = self.uav_obs.position or LocalPositionNED(0, 0, 0, 0, 0, 0)
+        obs = self.ugv_obs.observation(uav_pos, self.ugv_prev)
+        a = int(self.policies["ugv"].act(obs))
+        vx, yaw_rate = self.ugv_table[a]
+        msg = M.MAVLink_set_position_target_local_ned_message(tick & 0xFFFFFFFF, side.system_id, 1, UGV_FRAME,
+                                                             UGV_TYPE_MASK, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, yaw_rate)
+        self._send(side, side.writer.pack(msg))
+        self.latency_ms["ugv"].append((time.perf_counter() - t_recv) * 1e3)
+        self.ugv_sent = a
+        side.setpoints_sent += 1
+
+    # ------------------------------------------------------------------ receiving
+    def _on_frame(self, side: VehicleSide, m: mavlink2.MAVLink_message, t_recv: float) -> None:
+        if m.get_srcSystem() != side.system_id:
+            return
+        side.heard = time.monotonic()
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            side.armed = bool(m.base_mode & px4.BASE_ARMED)
+            if side.mode != m.custom_mode and side.mode != -1:
+                self.log(f"[bridge] {side.name} mode {px4.mode_name(m.custom_mode)}{' armed' if side.armed else ''}")
+            side.mode = m.custom_mode  # offboard_done comes from our own request's ACK: a heartbeat may be stale
+            if not self.announced and side.armed and side.mode == px4.MODE_OFFBOARD:
+                self.running = True
+        elif t == "COMMAND_ACK":
+            side.acks[m.command] = m.result
+            if m.command == px4.CMD_ARM_DISARM and m.result == px4.ACCEPTED:
+                side.armed = True if side.sending else side.armed
+            if m.command == px4.CMD_DO_SET_MODE:
+                if m.result == px4.ACCEPTED and side.requested_mode == px4.MODE_OFFBOARD and side.sending:
+                    side.offboard_done = True
+                side.requested_mode = None
+        elif t == "STATUSTEXT":
+            self._on_status(side, m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
+        else:
+            item = side.decoder.convert(m)
+            if item is None:
+                return
+            side.telemetry = time.monotonic()
+            if side.stale_reported:
+                self.log(f"[bridge] {side.name} telemetry back")
+                side.stale_reported = False
+            obs = self.uav_obs if side.name == "uav" else self.ugv_obs
+            obs.update(item)
+            if isinstance(item, LocalPositionNED):
+                self._on_tick(side, int(item.time_boot_ms), t_recv)
+
+    def _on_tick(self, side: VehicleSide, tick: int, t_recv: float) -> None:
+        if tick <= side.acted_tick:
+            return
+        side.acted_tick = tick
+        if side.name == "uav":
+            if self.running:
+                self.uav_prev = self.uav_sent
+            if side.sending and self.uav_obs.ready():
+                self._send_uav(tick, t_recv)
+            if self._ugv_pending and self._ugv_pending[0] <= tick:
+                self._act_ugv(*self._ugv_pending)
+        else:
+            if self.running:
+                self.ugv_prev = self.ugv_sent
+            uav_tick = self.uav_obs.tick_ms
+            if uav_tick is not None and uav_tick >= tick or "uav" not in self.sides:
+                self._act_ugv(tick, t_recv)
+            else:
+                self._ugv_pending = (tick, t_recv)
+
+    def _act_ugv(self, tick: int, t_recv: float) -> None:
+        self._ugv_pending = None
+        side = self.sides.get("ugv")
+        if side is not None and side.sending and self.ugv_obs.ready():
+            self._send_ugv(tick, t_recv)
+
+    def _on_status(self, side: VehicleSide, text: str) -> None:
+        text = text.rstrip("\x00")
+        mt = _ANNOUNCE.match(text)
+        if not mt:
+            if text.startswith(("Failsafe", "uav", "ugv")):
+                self.log(f"[vehicle] {text}")
+                for name, s in self.sides.items():
+                    if text.startswith(f"{name} arrived") or text.startswith(f"{name} collided") \
+                            or text.startswith(f"{name} episode over"):
+                        if s.sending and text.startswith(f"{name} arrived"):
+                            s.requested_mode = px4.MODE_HOLD
+                            self._command(s, px4.CMD_DO_SET_MODE, px4.BASE_CUSTOM, px4.MAIN_AUTO, px4.AUTO_LOITER)
+                        s.sending = False
+            return
+        self.announced = True
+        k, what, rest = int(mt.group(1)), mt.group(2), mt.group(3)
+        if what == "ready":
+            if self.episode == k:
+                return
+            self.episode, self.running = k, False
+            self._reset_actions()
+            for s in self.sides.values():
+                s.sending, s.offboard_done, s.last_request, s.setpoints_sent = True, False, 0.0, 0
+                s.requested_mode = None
+        elif what == "start":
+            self.running = True
+        elif what == "end":
+            self.running = False
+            for s in self.sides.values():
+                s.sending = False
+            if not any(r["episode"] == k for r in self.results):
+                self.results.append({"episode": k, "success": rest.startswith("ok"), "detail": rest})
+                n = len(self.results)
+                ok = sum(r["success"] for r in self.results)
+                self.log(f"[bridge] episode {k}: {'success' if rest.startswith('ok') else 'failure'} ({rest}) "
+                         f"| {ok}/{n} = {ok / n:.1%}")
+
+    # ------------------------------------------------------------------ loop
+    def _sequence(self, side: VehicleSide) -> None:
+        """Arm, then OFFBOARD once the vehicle has seen a setpoint stream (retries every 0.5 s)."""
+        if not side.sending or time.monotonic() - side.last_request < RETRY_S:
+            return
+        if not side.armed:
+            if side.setpoints_sent > 0:
+                self._command(side, px4.CMD_ARM_DISARM, 1.0)
+        elif not side.offboard_done and side.setpoints_sent >= 3:
+            side.requested_mode = px4.MODE_OFFBOARD
+            self._command(side, px4.CMD_DO_SET_MODE, px4.BASE_CUSTOM, px4.MAIN_OFFBOARD)
+
+    def _check_links(self, started: float) -> None:
+        now = time.monotonic()
+        for s in self.sides.values():
+            if s.heard is None:
+                if now - started > self.connect_timeout_s:
+                    raise VehicleLost(f"no MAVLink from {s.name} (system {s.system_id}) on {s.link.spec} "
+                                      f"within {self.connect_timeout_s:.0f} s")
+                continue
+            if now - s.heard > self.lost_s:
+                raise VehicleLost(f"{s.name} lost: nothing heard for {now - s.heard:.1f} s on {s.link.spec}")
+            if s.telemetry is not None and now - s.telemetry > self.stale_s and not s.stale_reported:
+                s.stale_reported = True
+                self.log(f"[bridge] {s.name} telemetry stale (> {self.stale_s} s): not sending setpoints")
+
+    def _fresh(self, side: VehicleSide) -> bool:
+        return side.telemetry is not None and time.monotonic() - side.telemetry <= self.stale_s
+
+    def run(self) -> dict[str, Any]:
+        started = time.monotonic()
+        # Setpoints only ever answer a telemetry tick: when telemetry stops, so do they, and the
+        # vehicle's failsafe takes over. A vehicle that never announces episodes is flown as one
+        # sortie from the start.
+        for s in self.sides.values():
+            s.sending = True
+        links = {s.link.fileno(): s for s in self.sides.values()}
+        while not self.stop:
+            ready, _, _ = select.select(list(links), [], [], 0.01)
+            for fd in ready:
+                side = links[fd]
+                for data in side.link.recv_all():
+                    t_recv = time.perf_counter()
+                    if self.tlog:
+                        self.tlog.write(data)
+                    for m in side.reader.read(data):
+                        self._on_frame(side, m, t_recv)
+            if self._ugv_pending and time.perf_counter() - self._ugv_pending[1] > _UGV_WAIT_S:
+                self._act_ugv(*self._ugv_pending)
+            self._check_links(started)
+            for s in self.sides.values():
+                if self._fresh(s):
+                    self._sequence(s)
+            if self.episodes_wanted is not None and len(self.results) >= self.episodes_wanted:
+                break
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        n = len(self.results)
+        k = sum(r["success"] for r in self.results)
+        lo, hi = wilson_interval(k, n)
+        lat = {a: {"p50_ms": percentile(v, 50), "p99_ms": percentile(v, 99), "n": len(v)}
+               for a, v in self.latency_ms.items()}
+        inf = {a: {"p50_us": percentile(p.times_us, 50), "p99_us": percentile(p.times_us, 99), "n": len(p.times_us)}
+               for a, p in self.policies.items()}
+        return {"episodes": n, "successes": k, "success_rate": k / n if n else None, "ci95": [lo, hi],
+                "latency_telemetry_to_setpoint": lat, "onnx_inference": inf,
+                "refused": {a: dict(s.reader.rejected) for a, s in self.sides.items()},
+                "unknown_ranges": dict(self.uav_obs.counts + self.ugv_obs.counts),
+                "provenance": self.manifest.get("provenance", {}), "results": self.results}
+
+    def close(self) -> None:
+        for s in self.sides.values():
+            s.link.close()
+        if self.tlog:
+            self.tlog.close()
