@@ -43,6 +43,7 @@ class Actor:
         self._pending: bytes | None = None
         self.version = -1
         self.published = 0
+        self.samples_published = 0  # segment samples put on the wire (the soak accounts for them)
         self.bad_weights = 0
         self.bad_weights_by_reason: dict[str, int] = {}
 
@@ -137,12 +138,14 @@ class Actor:
                 for seg in segs:
                     pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg))
                     self.published += 1
+                    self.samples_published += len(seg)
                 now = time.monotonic()
                 if now - last_status >= o.status_every_s:
                     sps = (col.env_steps - steps0) / max(1e-9, now - t0)
                     status_pub.put(encode_status(o.run_id, o.actor_id, env_steps=col.env_steps,
                                                  episodes=len(stats), sps=sps, policy_version=self.version,
                                                  extra={"bad_weights": self.bad_weights,
+                                                        "samples_published": self.samples_published,
                                                         "randomize_layout": int(bool(
                                                             o.env_overrides.get("randomize_layout")))}))
                     last_status = now

@@ -14,6 +14,7 @@ port can then feed the learner data.
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import signal
 import threading
@@ -30,6 +31,21 @@ from minesar.wire import DropCounter, WireError, decode_segment, encode_weights
 from minesar.wire.topics import alive_sub_key, parse_actor_key, parse_traj_key, traj_sub_key, weights_key, stats_sub_key
 
 log = logging.getLogger("minesar.learner")
+# Fault injection for the soak (scripts/soak.sh), off unless this variable is "1": SIGUSR1 makes
+# the learner publish one weights message whose tensors do not fit the network (as a learner
+# holding such weights would); actors must drop it, count it and keep their policy.
+FAULT_INJECTION_ENV = "MINESAR_FAULT_INJECTION"
+
+
+def poisoned_weights(good: bytes) -> bytes:
+    """``good`` (an encoded weights message) with one tensor's shape reversed (same bytes,
+    well-formed msgpack) and a version far ahead, so every actor would try to adopt it."""
+    import msgpack
+    o = msgpack.unpackb(good, raw=False)
+    a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]
+    a["shape"] = a["shape"][::-1]
+    o["version"] = int(o["version"]) + 1000
+    return msgpack.packb(o, use_bin_type=True)
 
 
 @dataclass
@@ -99,7 +115,8 @@ class LearnerService:
         with self._lock:
             self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
                                         "bad_weights": int(st.extra.get("bad_weights", 0)),
-                                        "randomize_layout": bool(st.extra.get("randomize_layout", 0))}
+                                        "randomize_layout": bool(st.extra.get("randomize_layout", 0)),
+                                        "samples_published": int(st.extra.get("samples_published", 0))}
 
     def _on_query(self, query) -> None:
         data = self._latest
@@ -137,6 +154,9 @@ class LearnerService:
     def run(self, max_wall_s: float | None = None) -> None:
         from minesar.wire.session import declare_publisher, open_session
         old = (signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal))
+        poison = threading.Event()
+        if os.environ.get(FAULT_INJECTION_ENV) == "1":  # scripts/soak.sh: SIGUSR1 = publish one poisoned message
+            signal.signal(signal.SIGUSR1, lambda signum, frame: poison.set())
         session = open_session(self.zcfg)
         t0 = time.monotonic()
         try:
@@ -151,6 +171,10 @@ class LearnerService:
             self.progress.note(f"learner {self.run_id} listening on {self.opts.listen} (stage {self.core.stage}, "
                                f"version {self.core.version}, env step {self.core.env_steps})")
             while not self._stop.is_set() and not self.core.done():
+                if poison.is_set():
+                    poison.clear()
+                    self.weights_pub.put(poisoned_weights(self._latest))
+                    log.warning("fault injection: published a weights message that does not fit the network")
                 if max_wall_s is not None and time.monotonic() - t0 > max_wall_s:
                     break
                 try:

@@ -1,0 +1,300 @@
+"""Soak: launch_local.sh for a long while under faults, then a report (run by scripts/soak.sh).
+
+    python scripts/soak.py [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2]
+                           [--envs-per-actor 8] [--run-id NAME] [--port 7467]
+
+Faults, on a schedule from the start:
+- every --kill-every minutes one actor process is SIGKILLed (the supervisor restarts it);
+- every --poison-every minutes the learner publishes a weights message whose tensors do not
+  fit the network (SIGUSR1 with MINESAR_FAULT_INJECTION=1, as a learner holding such weights
+  would; a third party cannot reach the actors: they connect to the learner only, which
+  does not forward between peers); the actors must drop it, count it and go on;
+- at half time the learner is SIGTERMed (it writes its final checkpoint; launch_local.sh
+  then stops its actors) and launch_local.sh --resume continues the run.
+Actors' status (samples published, weights dropped) comes from the learner's metrics lines;
+RSS is sampled every 15 s with psutil.
+
+Report: learner and actor RSS at start and end and the slope (MB/min, least squares, after
+a 60 s warm-up), samples the actors published vs the learner accounted for (accepted,
+dropped as stale or wrong-stage, buffered in the final checkpoint) and the rest, policy
+version and stage across the restart, actors rejoining after each kill, poisoned messages
+dropped and actor deaths that were not ours. Exit status 1 when a check fails.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+# ------------------------------------------------------------------ processes
+def children(pid: int) -> list[Any]:
+    import psutil
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def find(launcher: subprocess.Popen, module: str) -> list[Any]:
+    out = []
+    for c in children(launcher.pid):
+        try:
+            cmd = c.cmdline()
+        except Exception:  # noqa: BLE001 - gone meanwhile
+            continue
+        if module == "learner" and "-m" in cmd and "learner" in cmd:
+            out.append(c)
+        elif module == "actor" and any("multiprocessing.spawn" in x or "spawn_main" in x for x in cmd) \
+                and "resource_tracker" not in " ".join(cmd):
+            out.append(c)
+    return out
+
+
+def rss_mb(procs: list[Any]) -> list[float]:
+    vals = []
+    for p in procs:
+        try:
+            vals.append(p.memory_info().rss / 2**20)
+        except Exception:  # noqa: BLE001
+            pass
+    return vals
+
+
+def slope(points: list[tuple[float, float]]) -> float:
+    """Least-squares MB per minute."""
+    if len(points) < 3:
+        return float("nan")
+    import numpy as np
+    t = np.array([p[0] for p in points]) / 60.0
+    y = np.array([p[1] for p in points])
+    return float(np.polyfit(t, y, 1)[0])
+
+
+def metrics(run_dir: Path) -> list[dict]:
+    f = run_dir / "metrics.jsonl"
+    if not f.is_file():
+        return []
+    out = []
+    for line in f.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            pass
+    return out
+
+
+def launch(args: argparse.Namespace, log: Path, resume: bool) -> subprocess.Popen:
+    cmd = ["bash", str(ROOT / "scripts" / "launch_local.sh"), "--actors", str(args.actors), "--envs-per-actor",
+           str(args.envs_per_actor), "--run-id", args.run_id, "--listen", f"tcp/127.0.0.1:{args.port}"]
+    if args.config:
+        cmd += ["--config", args.config]
+    if resume:
+        cmd.append("--resume")
+    env = dict(os.environ, MINESAR_FAULT_INJECTION="1")
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=open(log, "ab"), stderr=subprocess.STDOUT,
+                            start_new_session=True, env=env)
+
+
+def stop_launcher(p: subprocess.Popen, timeout: float = 60) -> None:
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+# ------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--kill-every", type=float, default=3.0, help="minutes between actor SIGKILLs")
+    ap.add_argument("--poison-every", type=float, default=5.0, help="minutes between poisoned weights")
+    ap.add_argument("--actors", type=int, default=2)
+    ap.add_argument("--envs-per-actor", type=int, default=8)
+    ap.add_argument("--config", default=None, help="trainer config (default: launch_local.sh's)")
+    ap.add_argument("--run-id", default=time.strftime("soak-%Y%m%d-%H%M%S"))
+    ap.add_argument("--port", type=int, default=None)
+    args = ap.parse_args(argv)
+    if args.minutes <= 0 or args.kill_every <= 0 or args.poison_every <= 0:
+        print("error: --minutes, --kill-every and --poison-every must be > 0", file=sys.stderr)
+        return 2
+    if args.port is None:
+        with socket.socket() as sk:
+            sk.bind(("127.0.0.1", 0))
+            args.port = sk.getsockname()[1]
+    run_dir = ROOT / "runs" / args.run_id
+    if run_dir.exists():
+        print(f"error: {run_dir} exists; pick another --run-id", file=sys.stderr)
+        return 2
+    soak_dir = ROOT / "runs" / f"{args.run_id}.soak"
+    soak_dir.mkdir(parents=True)
+    log = soak_dir / "launch.log"
+    total = args.minutes * 60
+    restart_at = total / 2
+    print(f"soak {args.run_id}: {args.minutes:g} min, actor SIGKILL every {args.kill_every:g} min, poison every "
+          f"{args.poison_every:g} min, learner restart at {restart_at / 60:.1f} min; logs in {soak_dir}", flush=True)
+
+    t0 = time.monotonic()
+    launcher = launch(args, log, resume=False)
+    events: list[dict[str, Any]] = []
+    rss: dict[str, list[tuple[float, float]]] = {"learner1": [], "learner2": [], "actors": []}
+    next_kill, next_poison, next_rss = args.kill_every * 60, args.poison_every * 60, 0.0
+    restarted = False
+    before_restart: dict | None = None
+    kills = 0
+    try:
+        while (el := time.monotonic() - t0) < total:
+            if launcher.poll() is not None and not (restarted and el < restart_at + 5):
+                print(f"launch_local.sh exited early ({launcher.returncode}); see {log}", flush=True)
+                break
+            if el >= next_rss:
+                lp = find(launcher, "learner")
+                rss["learner2" if restarted else "learner1"].extend((el, v) for v in rss_mb(lp)[:1])
+                av = rss_mb(find(launcher, "actor"))
+                if av:
+                    rss["actors"].append((el, sum(av) / len(av)))
+                next_rss += 15.0
+            if el >= next_kill:
+                actors = find(launcher, "actor")
+                if actors:
+                    victim = actors[kills % len(actors)]
+                    os.kill(victim.pid, signal.SIGKILL)
+                    kills += 1
+                    v = (metrics(run_dir) or [{}])[-1].get("version", 0)
+                    events.append({"kind": "kill", "t": el, "pid": victim.pid, "version": v})
+                    print(f"[{el / 60:5.1f} min] SIGKILL actor pid {victim.pid}", flush=True)
+                next_kill += args.kill_every * 60
+            if el >= next_poison:
+                lp = find(launcher, "learner")
+                if lp:
+                    os.kill(lp[0].pid, signal.SIGUSR1)
+                    events.append({"kind": "poison", "t": el})
+                    print(f"[{el / 60:5.1f} min] learner publishes a poisoned weights message", flush=True)
+                next_poison += args.poison_every * 60
+            if not restarted and el >= restart_at:
+                lp = find(launcher, "learner")
+                if lp:
+                    print(f"[{el / 60:5.1f} min] SIGTERM learner pid {lp[0].pid}; then launch_local.sh --resume",
+                          flush=True)
+                    os.kill(lp[0].pid, signal.SIGTERM)
+                    launcher.wait(timeout=120)
+                    before_restart = (metrics(run_dir) or [{}])[-1]
+                    events.append({"kind": "restart", "t": el})
+                    launcher = launch(args, log, resume=True)
+                restarted = True
+            time.sleep(1.0)
+    finally:
+        stop_launcher(launcher)
+    return report(args, run_dir, soak_dir, log, events, rss, before_restart)
+
+
+def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
+           rss: dict[str, list[tuple[float, float]]], before: dict | None) -> int:
+    lines = metrics(run_dir)
+    ok = True
+    out: list[str] = []
+
+    def check(cond: bool, text: str) -> None:
+        nonlocal ok
+        ok &= bool(cond)
+        out.append(("ok   " if cond else "FAIL ") + text)
+
+    def rss_line(name: str, pts: list[tuple[float, float]]) -> None:
+        warm = [p for p in pts if p[0] >= (pts[0][0] + 60 if pts else 0)] or pts
+        if not warm:
+            out.append(f"     RSS {name}: no samples")
+            return
+        out.append(f"     RSS {name}: start {warm[0][1]:.0f} MB, end {warm[-1][1]:.0f} MB, "
+                   f"slope {slope(warm):+.2f} MB/min over {(warm[-1][0] - warm[0][0]) / 60:.1f} min")
+    rss_line("learner (before restart)", rss["learner1"])
+    rss_line("learner (after restart)", rss["learner2"])
+    rss_line("actor (mean per process)", rss["actors"])
+
+    # samples: published by each actor incarnation (its last status seen in the metrics) vs
+    # accounted for by the learner
+    published = 0
+    last_by_actor: dict[str, float] = {}
+    for line in lines:
+        for actor, st in (line.get("actor_status") or {}).items():
+            n = float(st.get("samples_published", 0))
+            prev = last_by_actor.get(actor)
+            if prev is not None and n < prev:      # a new incarnation of this actor id
+                published += prev
+            last_by_actor[actor] = n
+        if line.get("resumed_from"):               # the learner restarted: its status table is new
+            published += sum(last_by_actor.values())
+            last_by_actor = {}
+    published += sum(last_by_actor.values())
+    accepted = sum(sum(x.get("per_actor_samples", {}).values()) for x in lines)
+    stale = sum(x.get("samples_dropped_stale", 0) for x in lines)
+    wrong_stage = sum(x.get("samples_dropped_stage", 0) for x in lines)
+    dropped = stale + wrong_stage
+    buffered = 0
+    try:
+        import torch  # noqa: F401 - the checkpoint loader needs it
+        from learner.checkpoint import load_checkpoint
+        ck = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+        segs = (ck.get("buffers") or {}).get("segments", {})
+        buffered = sum(len(s["obs"]) for a in segs.values() for s in a)
+    except Exception as e:  # noqa: BLE001
+        out.append(f"     (final checkpoint unreadable: {e})")
+    accounted = accepted + dropped + buffered
+    restarts = sum(e["kind"] == "restart" for e in events)
+    kills = [e for e in events if e["kind"] == "kill"]
+    horizon_bound = (len(kills) + restarts) * args.envs_per_actor * 2 * 64 * 2
+    out.append(f"     samples: actors reported {published:.0f} published (last status of each incarnation); "
+               f"learner accounted {accounted} (accepted {accepted}, dropped as stale {stale}, "
+               f"as another stage's {wrong_stage}, "
+               f"buffered at the end {buffered})")
+    lost = published - accounted
+    out.append(f"     samples lost: {lost:.0f} (negative: published after an actor's last status); "
+               f"in-flight bound for {len(kills)} kills + {restarts} restart: {horizon_bound}")
+    check(lost <= horizon_bound, "no samples lost beyond those in flight")
+
+    if before is not None:
+        after = [x for x in lines if x.get("version", 0) > before.get("version", 0)]
+        if after:
+            check(after[0]["version"] == before["version"] + 1 and after[0]["stage"] == before["stage"]
+                  and after[0]["env_steps"] >= before["env_steps"],
+                  f"restart: version {before['version']} -> {after[0]['version']}, stage {before['stage']} -> "
+                  f"{after[0]['stage']}, env steps {before['env_steps']} -> {after[0]['env_steps']}")
+        else:
+            check(False, "restart: no update after the learner came back")
+    text = log.read_text(errors="replace") if log.is_file() else ""
+    for e in kills:
+        back = [x for x in lines if x.get("version", 0) > e["version"] + 1 and x.get("actors_alive") == args.actors]
+        check(bool(back), f"kill at {e['t'] / 60:.1f} min: actors back to {args.actors} alive"
+                          + (f" by version {back[0]['version']}" if back else ""))
+    died = text.count(" died (exit")
+    check(died == len(kills), f"actor deaths {died}, SIGKILLs sent {len(kills)} (no other death)")
+    poisons = sum(e["kind"] == "poison" for e in events)
+    sent = text.count("fault injection: published")
+    dropped_w = text.count("dropped a weights message")
+    counted = max((x.get("actor_bad_weights_total", 0) for x in lines), default=0)
+    check(sent == poisons and dropped_w >= poisons and (poisons == 0 or counted > 0),
+          f"poisoned messages {poisons} (learner published {sent}); actor drops logged {dropped_w}, "
+          f"largest actor_bad_weights_total in the metrics {counted}")
+    if lines:
+        last = lines[-1]
+        out.append(f"     end: update {last['update']}, version {last['version']}, env steps {last['env_steps']}, "
+                   f"stage {last['stage']}, actors alive {last.get('actors_alive')}")
+    print("\n".join(["", f"soak report ({args.minutes:g} min, run {args.run_id})", *out]), flush=True)
+    (soak_dir / "report.txt").write_text("\n".join(out) + "\n")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
