@@ -121,7 +121,11 @@ def test_end_to_end_two_actors_and_stage_switch(tmp_path):
         m = sysm.wait(lambda m: all(st["policy_version"] >= 3 for st in m[-1]["actor_status"].values())
                       and len(m[-1]["actor_status"]) == 2, what="actors at version >= 3")
         assert [x["version"] for x in m] == list(range(1, len(m) + 1))
-        assert m[0]["stage"] in (1, 2) and m[-1]["stage"] == 2
+        # Algorithm 1 (window 256, count 2): stage 2 after two windows of UAV steps, and for good
+        stages = [x["stage"] for x in m]
+        assert stages == sorted(stages) and m[-1]["stage"] == 2
+        first2 = next(x for x in m if x["stage"] == 2)
+        assert first2["uav_steps"] >= 2 * 256 and first2["stage_counter"] >= 2
     finally:
         sysm.stop()
 

@@ -50,7 +50,9 @@ def test_local_run_writes_metrics_checkpoints_and_resumes(tmp_path):
     pols, stage = load_agents(run)
     assert set(pols) == {"uav", "ugv"} and stage == 1
     res = evaluate(run / "checkpoints" / "latest.pt", "original", episodes=4, workers=1, seed=0)
-    assert res["episodes"] == 4 and 0.0 <= res["success_rate"] <= 1.0
+    # stage 1: success is the UAV's arrival, over 4 episodes
+    assert res["episodes"] == 4 and res["stage"] == 1 and res["success_rate"] == res["uav_arrival_rate"]
+    assert res["success_rate"] * 4 == round(res["success_rate"] * 4)
     assert res["ci95"][0] <= res["success_rate"] <= res["ci95"][1]
 
 

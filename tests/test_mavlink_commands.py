@@ -389,3 +389,26 @@ def test_no_torch_or_zenoh_import() -> None:
     code = "import sys, minesar.mavlink; sys.exit(int(any(m in sys.modules for m in ('torch', 'zenoh'))))"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     assert subprocess.run([sys.executable, "-c", code], env=env).returncode == 0
+
+
+
+def _frame_from_the_past(age_s: float, link_id: int, monkeypatch) -> bytes:
+    """One signed frame of a new stream whose clock runs ``age_s`` seconds behind."""
+    from minesar.mavlink import _link
+    past = _link.signing_timestamp_now() - int(age_s * 100_000)  # 10 us units
+    with monkeypatch.context() as m:
+        m.setattr(_link, "signing_timestamp_now", lambda: past)
+        return CommandEncoder(signing_key=KEY, link_id=link_id).encode(RateThrustCommand(0, 0, 0, 0.5), 0)
+
+
+def test_stale_signed_stream_rejected(monkeypatch) -> None:
+    """A new signed stream more than a minute behind the receiver's clock is refused
+    (mavutil.setup_signing's rule), so a recorded stream cannot be replayed later; one a
+    few seconds behind is accepted."""
+    dec = CommandDecoder(signing_key=KEY)
+    assert dec.decode(_frame_from_the_past(120.0, 5, monkeypatch)) == []
+    assert dec.rejected == {"bad_signature": 1}
+    assert len(dec.decode(_frame_from_the_past(5.0, 6, monkeypatch))) == 1
+    # the refused stale stream locked nobody out: a current stream still passes
+    assert len(dec.decode(CommandEncoder(signing_key=KEY, link_id=7).encode(RateThrustCommand(0, 0, 0, 0.5), 0))) == 1
+    assert dec.rejected == {"bad_signature": 1}

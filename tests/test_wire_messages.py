@@ -327,7 +327,7 @@ def test_reason_run_id_and_actor_id():
     assert reason(decode_status, status_bytes(), "other") == "run_id"
     for bad in ("a/b", "*", "run$", "", "x" * 65, 5):
         assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(run_id=bad))) == "run_id"
-        assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(actor_id=bad))) in ("actor_id", "type")
+        assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(actor_id=bad))) == "actor_id"
     assert reason(decode_segment, traj_bytes(), actor_id="actor-9") == "actor_id"
     assert reason(encode_segment, "bad/run", "a", make_segment()) == "run_id"
     assert reason(encode_status, RUN, "a**", env_steps=0, episodes=0, sps=0, policy_version=0) == "actor_id"
@@ -555,9 +555,9 @@ def test_weights_wrong_architecture():
     # hidden 32 declared, 16-wide tensors sent
     assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(hidden=32))) \
         == "shape"
-    for bad in (0, M.MAX_HIDDEN + 1, True, 1.5):
+    for bad, why in ((0, "value"), (M.MAX_HIDDEN + 1, "value"), (True, "type"), (1.5, "type")):
         assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(hidden=bad))) \
-            in ("value", "type")
+            == why
     assert reason(decode_weights, mutate(good, lambda o: o["agents"]["uav"]["net_kwargs"].update(norm_clip=0.0))) \
         == "value"
 

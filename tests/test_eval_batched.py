@@ -1,0 +1,54 @@
+"""minesar.eval's batched multi-env loop (which produced every headline figure) against a
+plain one-episode-at-a-time rollout of the same policies and seeds."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from learner.config import default_config
+from learner.core import LearnerCore
+from minesar.eval import _episodes, load_agents, run_policy_episode
+from minesar.mavlink.commands import CommandScales, RateThrustCommand, command_to_action
+from minesar.sim import make_env
+
+torch.set_num_threads(1)
+
+
+def hovering_checkpoint(tmp_path) -> str:
+    """A UAV that sinks slowly at a rate that depends on what it sees, so its episodes end
+    after varied numbers of steps, and an untrained UGV: the
+    lockstep loop must refill and retire envs correctly."""
+    base = default_config()
+    agents = {a: dataclasses.replace(c, hidden_units=32) for a, c in base.agents.items()}
+    core = LearnerCore(dataclasses.replace(base, agents=agents, seed=4), tmp_path / "run", tensorboard=False)
+    scales = CommandScales()
+    hover = command_to_action(RateThrustCommand(0.0, 0.0, 0.0, scales.hover_thrust), scales)
+    head = core.trainers["uav"].model.policy_head
+    with torch.no_grad():
+        head.weight.zero_()
+        head.weight[3].copy_(torch.linspace(-0.02, 0.02, head.weight.shape[1]))
+        head.bias.copy_(torch.as_tensor(hover, dtype=torch.float32))
+        head.bias[3] -= 0.03
+    core.counters["env_steps"] = 1
+    core.save_checkpoint()
+    return str(tmp_path / "run" / "checkpoints" / "latest.pt")
+
+
+def test_batched_eval_equals_one_episode_at_a_time(tmp_path):
+    path = hovering_checkpoint(tmp_path)
+    seeds = [11, 12, 13, 14, 15, 16, 17]
+    batched = _episodes((path, "original", 2, seeds, 3, False))   # 3 envs in lockstep, refilled 4 times
+    policies, _ = load_agents(path)
+    env = make_env("original", stage=2)
+    single = {}
+    for s in seeds:
+        r = run_policy_episode(env, policies, s)
+        single[s] = (r["returns"]["uav"], r["returns"]["ugv"], r["success"], env.t)
+    got = sorted((r["uav_return"], r["ugv_return"], r["success"], round(r["time_s"] / env.dt)) for r in batched)
+    want = sorted(single.values())
+    assert len(got) == len(seeds)
+    assert got == want
+    lengths = {w[3] for w in want}
+    assert len(lengths) > 1, lengths   # episodes of varied length, so envs retire and refill out of step
