@@ -71,8 +71,8 @@ def export_onnx(policy: Any, path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         torch.onnx.export(module, (dummy,), str(path), input_names=["obs"], output_names=["action"],
-                          dynamic_axes={"obs": {0: "N"}, "action": {0: "N"}}, opset_version=OPSET, dynamo=True,
-                          external_data=False, verbose=False)
+                          dynamic_shapes={"obs": {0: torch.export.Dim("N", min=1, max=1 << 20)}},
+                          opset_version=OPSET, dynamo=True, external_data=False, verbose=False)
 
 
 def record_observations(policies: dict[str, Any], layout: str, n: int = PARITY_OBSERVATIONS, seed: int = 12345,

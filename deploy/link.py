@@ -23,7 +23,7 @@ def parse_endpoint(spec: str) -> tuple[str, str, int]:
         port = int(port_s)
     except ValueError:
         raise ValueError(f"endpoint {spec!r}: port {port_s!r} is not a number") from None
-    if not 0 < port < 65536:
+    if not (0 < port < 65536 or (port == 0 and mode == "udpin")):  # udpin:HOST:0 = any free port
         raise ValueError(f"endpoint {spec!r}: port {port} outside 1..65535")
     if not host:
         raise ValueError(f"endpoint {spec!r}: empty host")

@@ -1,0 +1,194 @@
+"""deploy.fly against deploy.sitl over UDP: episodes, parity with the simulator, signing, tlog,
+and what happens when either side is killed."""
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("onnxruntime")
+
+from deploy import px4  # noqa: E402
+from deploy.bridge import FlightBridge  # noqa: E402
+from deploy.sitl import MineSITL  # noqa: E402
+from minesar.mavlink import FrameWriter  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = bytes(range(1, 33))
+
+
+def free_ports(n: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def fly(policy: Path, episodes: int, stage: int = 2, layout: str = "original", seed: int = 0, key: bytes | None = None,
+        tlog: Path | None = None, during=None) -> tuple[dict, dict, MineSITL]:
+    pu, pg = free_ports(2)
+    sitl = MineSITL(layout, seed, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=0, lockstep=True,
+                    signing_key=key, episodes=episodes, stage=stage, quiet=True)
+    bridge = FlightBridge(policy, f"udpin:127.0.0.1:{pu}", f"udpin:127.0.0.1:{pg}" if stage == 2 else None, key,
+                          episodes=episodes, tlog=tlog, connect_timeout_s=10, log=lambda s: None)
+    out: dict = {}
+    th = threading.Thread(target=lambda: out.update(sitl.run()), daemon=True)
+    th.start()
+    if during:
+        threading.Thread(target=during, args=(sitl,), daemon=True).start()
+    try:
+        summary = bridge.run()
+    finally:
+        bridge.close()
+        th.join(20)
+        sitl.stop = True
+    assert not th.is_alive(), "the SITL did not finish its episodes"
+    return summary, out, sitl
+
+
+def test_flight_matches_the_simulator(exported_policy) -> None:
+    """Same seeds, same outcome as the in-process rollout of the torch policies."""
+    from minesar.eval import load_agents, run_policy_episode
+    from minesar.sim import make_env
+    summary, sitl, _ = fly(exported_policy, episodes=4)
+    assert summary["episodes"] == 4 and sitl["episodes"] == 4
+    assert [r["success"] for r in summary["results"]] == [r["success"] for r in sitl["results"]]
+    policies, _ = load_agents(ROOT / "models" / "mine-v1")
+    env = make_env("original", stage=2)
+    for r in sitl["results"]:
+        sim = run_policy_episode(env, policies, seed=r["seed"])
+        assert sim["success"] == r["success"]
+        assert abs(env.t * env.dt - r["time_s"]) <= 1.0, (env.t * env.dt, r["time_s"])
+    assert summary["success_rate"] >= 0.75
+    assert summary["latency_telemetry_to_setpoint"]["uav"]["n"] > 100
+    assert sitl["refused"] == {"uav": {}, "ugv": {}}
+    assert sitl["lockstep_timeouts"] == 0
+
+
+def test_stage1_uav_only(exported_policy) -> None:
+    summary, sitl, _ = fly(exported_policy, episodes=2, stage=1)
+    assert summary["episodes"] == 2 and all(r["uav_arrived"] for r in sitl["results"])
+    assert "ugv" not in summary["latency_telemetry_to_setpoint"]
+
+
+def test_signed_flight_ignores_an_unsigned_attacker(exported_policy) -> None:
+    def attack(sitl: MineSITL) -> None:
+        from pymavlink.dialects.v20 import common as M
+        w = FrameWriter(255, 190)  # unsigned
+        port = sitl.vehicles["uav"].link.sock.getsockname()[1]
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for _ in range(200):
+            for msg in (M.MAVLink_command_long_message(1, 1, px4.CMD_ARM_DISARM, 0, 0.0, 21196, 0, 0, 0, 0, 0),
+                        M.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0, 0.0)):
+                s.sendto(w.pack(msg), ("127.0.0.1", port))
+            time.sleep(0.005)
+    summary, sitl, _ = fly(exported_policy, episodes=2, key=KEY, during=attack)
+    assert summary["episodes"] == 2 and summary["success_rate"] == 1.0
+    assert sitl["refused"]["uav"].get("unsigned", 0) >= 100  # counted, never acted on
+
+
+def test_tlog_reads_back_with_pymavlink(exported_policy, tmp_path) -> None:
+    from pymavlink import mavutil
+    tlog = tmp_path / "flight.tlog"
+    fly(exported_policy, episodes=1, tlog=tlog)
+    mlog = mavutil.mavlink_connection(str(tlog))
+    seen: dict[str, int] = {}
+    while (m := mlog.recv_match()) is not None:
+        seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    for t in ("HEARTBEAT", "LOCAL_POSITION_NED", "OBSTACLE_DISTANCE", "DISTANCE_SENSOR", "SET_ATTITUDE_TARGET",
+              "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK", "STATUSTEXT"):
+        assert seen.get(t, 0) > 0, (t, seen)
+
+
+def test_failsafe_holds_the_uav_when_setpoints_stop(exported_policy) -> None:
+    """Setpoints stop mid-flight: the UAV holds position and altitude, the UGV stops."""
+    pu, pg = free_ports(2)
+    sitl = MineSITL("original", 0, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=20, quiet=True,
+                    episodes=1)
+    bridge = FlightBridge(exported_policy, f"udpin:127.0.0.1:{pu}", f"udpin:127.0.0.1:{pg}", log=lambda s: None)
+    th = threading.Thread(target=sitl.run, daemon=True)
+    th.start()
+    bt = threading.Thread(target=bridge.run, daemon=True)
+    bt.start()
+    deadline = time.monotonic() + 20
+    while not (sitl.state == "running" and sitl.env.t > 20) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert sitl.state == "running"
+    bridge.stop = True  # the companion computer goes quiet
+    bt.join(5)
+    deadline = time.monotonic() + 10
+    while sitl.vehicles["uav"].mode != px4.MODE_HOLD and time.monotonic() < deadline:
+        time.sleep(0.01)
+    uav, ugv = sitl.vehicles["uav"], sitl.vehicles["ugv"]
+    assert uav.failsafe and uav.mode == px4.MODE_HOLD and ugv.mode == px4.MODE_HOLD
+    u = sitl.env.uav
+    before = (u.x, u.y, u.altitude, sitl.env.ugv.x, sitl.env.ugv.y)
+    time.sleep(0.3)  # 60 more ticks at 20x
+    after = (u.x, u.y, u.altitude, sitl.env.ugv.x, sitl.env.ugv.y)
+    sitl.stop = True
+    th.join(5)
+    bridge.close()
+    assert np.allclose(before, after, atol=1e-9), (before, after)
+
+
+def _spawn(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _wait_line(p: subprocess.Popen, needle: str, timeout: float) -> list[str]:
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = p.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if needle in line:
+            return lines
+    raise AssertionError(f"{needle!r} not seen in {timeout} s: {''.join(lines)[-2000:]}")
+
+
+def test_killing_the_bridge_leaves_a_holding_vehicle(exported_policy) -> None:
+    pu, pg = free_ports(2)
+    sitl = _spawn(["deploy.sitl", "--uav", f"udpout:127.0.0.1:{pu}", "--ugv", f"udpout:127.0.0.1:{pg}", "--speed", "5"])
+    fly_p = _spawn(["deploy.fly", "--policy", str(exported_policy), "--uav", f"udpin:127.0.0.1:{pu}",
+                    "--ugv", f"udpin:127.0.0.1:{pg}"])
+    try:
+        _wait_line(sitl, "ep 0 start", 60)
+        time.sleep(0.5)
+        fly_p.kill()
+        _wait_line(sitl, "Failsafe uav", 10)
+        sitl.terminate()
+        assert sitl.wait(10) == 0  # exits cleanly on SIGTERM, nothing hangs
+    finally:
+        for p in (sitl, fly_p):
+            if p.poll() is None:
+                p.kill()
+
+
+def test_killing_the_vehicle_makes_the_bridge_exit_nonzero(exported_policy) -> None:
+    pu, pg = free_ports(2)
+    sitl = _spawn(["deploy.sitl", "--uav", f"udpout:127.0.0.1:{pu}", "--ugv", f"udpout:127.0.0.1:{pg}", "--speed", "5"])
+    fly_p = _spawn(["deploy.fly", "--policy", str(exported_policy), "--uav", f"udpin:127.0.0.1:{pu}",
+                    "--ugv", f"udpin:127.0.0.1:{pg}", "--lost-s", "1.5"])
+    try:
+        _wait_line(fly_p, "mode OFFBOARD", 60)
+        sitl.kill()
+        t = time.monotonic()
+        out, _ = fly_p.communicate(timeout=15)
+        assert fly_p.returncode == 3, out
+        assert "lost" in out and time.monotonic() - t < 10
+    finally:
+        for p in (sitl, fly_p):
+            if p.poll() is None:
+                p.kill()
