@@ -22,6 +22,7 @@ from pathlib import Path
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from minesar.machine import default_layout
     ap = argparse.ArgumentParser(prog="python -m learner", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/paper.yaml", help="trainer config YAML (default: %(default)s)")
@@ -45,11 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="do not write TensorBoard events (written beside metrics.jsonl when tensorboard is installed)")
     g = ap.add_argument_group("in-process training")
     g.add_argument("--local", action="store_true", help="run envs in worker processes on this machine")
-    g.add_argument("--envs", type=int, default=16, help="total envs (default: %(default)s)")
-    g.add_argument("--workers", type=int, default=2, help="worker processes (default: %(default)s)")
+    procs, per = default_layout()
+    g.add_argument("--envs", type=int, default=procs * per,
+                   help="total envs (default: 16 for one worker, else 8 per worker = %(default)s)")
+    g.add_argument("--workers", type=int, default=procs,
+                   help="worker processes (default: cores - 1 = %(default)s; the learner keeps a core)")
     g.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
     g.add_argument("--randomize-layout", action="store_true",
                    help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
+    g.add_argument("--randomize-obstacles", action="store_true",
+                   help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
+                        "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
     s = ap.add_argument_group("learner service (Zenoh)")
     s.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to listen on (default: %(default)s)")
     s.add_argument("--auth", default=None, help="YAML with user/password (or a dictionary file) that actors must present")
@@ -83,6 +90,14 @@ def load_run_config(args: argparse.Namespace):
     return cfg
 
 
+def _env_overrides(args: argparse.Namespace) -> dict | None:
+    if args.randomize_layout:
+        return {"randomize_layout": True}
+    if args.randomize_obstacles:
+        return {"randomize_obstacles": True}
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -113,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             from learner.local import LocalTrainer
             runner = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
                                   quiet=args.quiet, device=args.device, tensorboard=not args.no_tensorboard,
-                                  env_overrides={"randomize_layout": True} if args.randomize_layout else None)
+                                  env_overrides=_env_overrides(args))
         else:
             from learner.service import LearnerService, ServiceOptions
             runner = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,

@@ -68,9 +68,11 @@ class LocalTrainer:
         self.env_overrides = env_overrides
         from minesar.provenance import env_provenance
         randomize = bool((env_overrides or {}).get("randomize_layout"))
+        jitter = bool((env_overrides or {}).get("randomize_obstacles"))
         self.core = LearnerCore(cfg, run_dir, resume=resume,
-                                meta={"layout": layout, "randomize_layout": randomize, "envs": num_envs},
-                                env={**env_provenance(layout, randomize),
+                                meta={"layout": layout, "randomize_layout": randomize,
+                                      "randomize_obstacles": jitter, "envs": num_envs},
+                                env={**env_provenance(layout, randomize, jitter),
                                      "envs": num_envs, "workers": workers},
                                 device=device, tensorboard=tensorboard)
         self.ctx = mp.get_context("spawn")

@@ -55,9 +55,14 @@ def randomization_ranges() -> dict[str, list[float]]:
             if isinstance(p.default, tuple)}
 
 
-def env_provenance(layout: str | None, randomize_layout: bool) -> dict[str, Any]:
+def env_provenance(layout: str | None, randomize_layout: bool, randomize_obstacles: bool = False) -> dict[str, Any]:
     """The environment options of a run: layout, domain randomisation and its ranges."""
-    d: dict[str, Any] = {"layout": layout, "randomize_layout": bool(randomize_layout)}
+    d: dict[str, Any] = {"layout": layout, "randomize_layout": bool(randomize_layout),
+                         "randomize_obstacles": bool(randomize_obstacles)}
     if randomize_layout:
         d["randomization_ranges"] = randomization_ranges()
+    if randomize_obstacles:
+        from minesar.sim.layout import jitter_layout
+        d["randomization_ranges"] = {n: p.default for n, p in inspect.signature(jitter_layout).parameters.items()
+                                     if p.default is not inspect.Parameter.empty and p.default is not None}
     return d

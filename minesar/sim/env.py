@@ -33,7 +33,7 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
-from minesar.sim.layout import Layout, load_layout, random_layout
+from minesar.sim.layout import Layout, jitter_layout, load_layout, random_layout
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
@@ -92,7 +92,7 @@ class MineEnv(ParallelEnv):
                  render_mode: str | None = None, *, rewards: RewardParams | None = None,
                  uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
                  command_scales: CommandScales | None = None, mavlink: bool = True,
-                 randomize_layout: bool = False) -> None:
+                 randomize_layout: bool = False, randomize_obstacles: bool = False) -> None:
         if stage not in (1, 2):
             raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
         if render_mode not in (None, "rgb_array"):
@@ -106,6 +106,9 @@ class MineEnv(ParallelEnv):
         self.command_scales = command_scales or CommandScales()
         self.use_mavlink = mavlink
         self.randomize_layout = randomize_layout
+        self.randomize_obstacles = randomize_obstacles
+        if randomize_layout and randomize_obstacles:
+            raise ValueError("randomize_layout and randomize_obstacles: choose one")
         self.possible_agents = ["uav", "ugv"]
         self.agents: list[str] = []
         self.observation_spaces = {a: _obs_space(a) for a in self.possible_agents}
@@ -162,6 +165,8 @@ class MineEnv(ParallelEnv):
         rng = self.np_random
         if self.randomize_layout:
             self._build(random_layout(int(rng.integers(2**31)), self.base_layout))
+        elif self.randomize_obstacles:  # the paper's protocol: same geometry, obstacles and starts redrawn
+            self._build(jitter_layout(int(rng.integers(2**31)), self.base_layout))
         options = options or {}
         branch = options.get("victim_branch")
         if branch is None:
@@ -373,7 +378,8 @@ class MineEnv(ParallelEnv):
                          self.victim[0], self.victim[1]], np.float32)
 
 
-_ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout"}
+_ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout",
+               "randomize_obstacles"}
 _LAYOUT_FIELDS = {f.name for f in dataclasses.fields(Layout)}
 
 
@@ -381,7 +387,7 @@ def make_env(layout: str | Layout = "original", stage: int = 2, seed: int | None
              render_mode: str | None = None, **overrides: Any) -> MineEnv:
     """Build the env. ``overrides`` may name any Layout field (``tunnel_width=12``), ``shaping``
     ("potential" | "literal"), or one of: rewards, uav_params, ugv_params, command_scales,
-    mavlink, randomize_layout. Anything else is refused."""
+    mavlink, randomize_layout, randomize_obstacles. Anything else is refused."""
     lay_over = {k: v for k, v in overrides.items() if k in _LAYOUT_FIELDS}
     env_kw = {k: v for k, v in overrides.items() if k in _ENV_KWARGS}
     shaping = overrides.get("shaping")

@@ -346,3 +346,31 @@ def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, 
                               target_angle_deg=float(rng.uniform(*target_angle)), obstacles=(), generator=gen)
     lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
     return validate(lay)
+
+
+def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, int] = (2, 6),
+                  rocks: tuple[int, int] = (2, 6), victim_distance_jitter: float = 1.5,
+                  uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+                      (2.0, 5.0), (-2.0, 2.0), (1.6, 2.4)),
+                  ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0))) -> Layout:
+    """The paper's protocol ("environmental randomness during the training process", tested on a
+    geometry never trained on): the base geometry stays (tunnel length, width, height, fork and
+    target angles, branches), while obstacles (count, kind, position, size, rock height), the
+    victim's distance down its branch and both start poses (the UAV's altitude too) are redrawn.
+    Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle."""
+    rng = np.random.default_rng(seed)
+    base = base or load_layout("original")
+    gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
+                            rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
+    half = base.tunnel_width / 2.0
+    (ux0, ux1), (uy0, uy1), (ua0, ua1) = uav_start_box
+    (gx0, gx1), (gy0, gy1) = ugv_start_box
+    clamp = lambda v, m: max(-(half - m), min(half - m, v))  # noqa: E731
+    vd = base.victim_distance + float(rng.uniform(-victim_distance_jitter, victim_distance_jitter))
+    vd = max(base.branch_width / 2.0 + base.victim_radius, min(base.branch_length - 2.0, vd))
+    lay = dataclasses.replace(
+        base, name=f"{base.name}-jitter-{seed}", victim_distance=vd, obstacles=(), generator=gen,
+        uav_start=(float(rng.uniform(ux0, ux1)), clamp(float(rng.uniform(uy0, uy1)), 1.0), float(rng.uniform(ua0, ua1))),
+        ugv_start=(float(rng.uniform(gx0, gx1)), clamp(float(rng.uniform(gy0, gy1)), 1.0)))
+    lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
+    return validate(lay)
