@@ -21,13 +21,17 @@ log = logging.getLogger("minesar.actors")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from minesar.machine import default_layout
     ap = argparse.ArgumentParser(prog="python -m actors", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--connect", action="append", default=None,
                     help="learner endpoint, e.g. tcp/10.0.0.5:7447 (repeatable; default tcp/127.0.0.1:7447)")
     ap.add_argument("--run-id", required=True, help="the learner's run id")
-    ap.add_argument("--num-actors", type=int, default=2, help="actor processes (default: %(default)s)")
-    ap.add_argument("--envs-per-actor", type=int, default=8, help="envs per actor (default: %(default)s)")
+    procs, envs = default_layout()
+    ap.add_argument("--num-actors", type=int, default=procs,
+                    help="actor processes (default: cores - 1 = %(default)s; the learner keeps a core)")
+    ap.add_argument("--envs-per-actor", type=int, default=envs,
+                    help="envs per actor (default: 16 for one actor, else 8 = %(default)s)")
     ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
     ap.add_argument("--randomize-layout", action="store_true",
                     help="a new seeded random layout every episode (domain randomisation)")

@@ -8,8 +8,11 @@ times each, so load from other processes hits both alike:
     python -m learner --local --envs E --workers W --stage1-only --max-minutes S/60
 
 The rate is samples ingested per second between updates after the first 20 % of the run
-(start-up excluded), from each run's metrics.jsonl. Printed: each run, the medians, the
-ratio this/baseline, and the load average.
+(start-up excluded), from each run's metrics.jsonl. On a machine shared with other work the
+wall rate measures the share of the cores a run got as much as its cost, so the CPU time
+the learner and its workers used per env step (getrusage of the finished process tree,
+start-up included) is printed too: it is the work a sample costs, and cores / that cost is
+the most an idle machine could reach. Printed: each run, the medians, the ratios, the load.
 
     .venv/bin/python scripts/bench_e2e.py [--baseline aca256a] [--seconds 40] [--rounds 2]
         [--envs 16] [--workers 1,2] [--out docs/results/bench_e2e.txt]
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -52,14 +56,18 @@ def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict
     if (tree / "learner" / "tensorboard.py").exists():
         cmd.append("--no-tensorboard")
     env = dict(os.environ, PYTHONPATH=str(tree))
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    timeout=seconds + 180, check=True)
-    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
-    rows = [r for r in rows if r["wall_s"] >= 0.2 * seconds]
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)  # learner + its workers, startup included
+    all_rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    rows = [r for r in all_rows if r["wall_s"] >= 0.2 * seconds]
     if len(rows) < 2:
-        return {"rate": float("nan"), "update_s": float("nan")}
+        return {"rate": float("nan"), "update_s": float("nan"), "cpu_us": float("nan")}
     rate = sum(r["samples_ingested"] for r in rows[1:]) / (rows[-1]["wall_s"] - rows[0]["wall_s"])
-    return {"rate": rate, "update_s": statistics.mean(r["update_s"] for r in rows)}
+    return {"rate": rate, "update_s": statistics.mean(r["update_s"] for r in rows),
+            "cpu_us": 1e6 * cpu / max(1, all_rows[-1]["env_steps"])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,11 +94,18 @@ def main(argv: list[str] | None = None) -> int:
                     res = run(trees[k], tmp / "runs", args.envs, w, args.seconds)
                     got[k].append(res)
                     print(f"  workers {w} round {r} {k:<8}: {res['rate']:7.0f} env steps/s, mean update "
-                          f"{res['update_s']:.2f} s (load {_load()})", flush=True)
+                          f"{res['update_s']:.2f} s, {res['cpu_us']:.0f} CPU us per env step (load {_load()})",
+                          flush=True)
             med = {k: statistics.median(x["rate"] for x in v) for k, v in got.items()}
             upd = {k: statistics.median(x["update_s"] for x in v) for k, v in got.items()}
+            cpu = {k: statistics.median(x["cpu_us"] for x in v) for k, v in got.items()}
+            ncpu = os.cpu_count() or 1
             lines.append(f"workers {w}: baseline {med['baseline']:7.0f} env steps/s (update {upd['baseline']:.2f} s), "
                          f"this {med['this']:7.0f} (update {upd['this']:.2f} s): x{med['this'] / med['baseline']:.2f}")
+            lines.append(f"           CPU per env step (learner + workers, startup included): baseline "
+                         f"{cpu['baseline']:.0f} us, this {cpu['this']:.0f} us: x{cpu['baseline'] / cpu['this']:.2f} "
+                         f"less work; {ncpu} idle cores at that cost: {ncpu * 1e6 / cpu['baseline']:.0f} vs "
+                         f"{ncpu * 1e6 / cpu['this']:.0f} env steps/s at most")
     lines.append(f"load avg at end {_load()}")
     print("\n".join(lines))
     if args.out:

@@ -11,8 +11,8 @@
 # reached. The learner writes a checkpoint on the way out: run again with --resume to go on.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-ACTORS=2
-ENVS=8
+ACTORS=()   # default: python -m actors decides from the cores (minesar/machine.py: cores - 1 actors,
+ENVS=()     # 16 envs for one actor, else 8 each; on 2 cores 1 x 16, the fastest measured)
 CONFIG="$ROOT/configs/paper.yaml"
 LAYOUT=original
 RUN_ID=local
@@ -25,8 +25,8 @@ TLS=()
 usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
     case "$1" in
-        --actors) ACTORS="$2"; shift 2 ;;
-        --envs-per-actor) ENVS="$2"; shift 2 ;;
+        --actors) ACTORS=(--num-actors "$2"); shift 2 ;;
+        --envs-per-actor) ENVS=(--envs-per-actor "$2"); shift 2 ;;
         --config) CONFIG="$2"; shift 2 ;;
         --layout) LAYOUT="$2"; shift 2 ;;
         --run-id) RUN_ID="$2"; shift 2 ;;
@@ -57,7 +57,7 @@ fi
 # with --actor-auth the actor ids are USER-0.. (the learner's access control accepts a user's data only there)
 PREFIX=(--actor-prefix local)
 if [ ${#ACTOR_AUTH[@]} -gt 0 ]; then PREFIX=(); fi
-"$PY" -m actors --connect "$CONNECT" --run-id "$RUN_ID" --num-actors "$ACTORS" --envs-per-actor "$ENVS" \
+"$PY" -m actors --connect "$CONNECT" --run-id "$RUN_ID" "${ACTORS[@]}" "${ENVS[@]}" \
     --layout "$LAYOUT" "${PREFIX[@]}" "${ACTOR_AUTH[@]}" "${TLS[@]}" &
 ACTORS_PID=$!
 
