@@ -1,0 +1,61 @@
+agents:
+  uav:
+    learning_rate: 0.0003
+    beta: 0.03
+    epsilon: 0.2
+    lambd: 0.95
+    learning_rate_schedule: linear
+    extrinsic_gamma: 0.99
+    extrinsic_strength: 1.0
+    curiosity_gamma: 0.99
+    curiosity_strength: 0.02
+    curiosity_learning_rate: 0.0003
+    curiosity_enabled: true
+    curiosity_encoding_size: 128
+    beta_schedule: linear
+    epsilon_schedule: linear
+    buffer_size: 4096
+    batch_size: 512
+    num_epoch: 3
+    time_horizon: 64
+    hidden_units: 256
+    num_layers: 2
+    max_grad_norm: 0.5
+    value_clip: true
+    init_log_std: -1.0
+  ugv:
+    learning_rate: 0.0002
+    beta: 0.03
+    epsilon: 0.3
+    lambd: 0.95
+    learning_rate_schedule: linear
+    extrinsic_gamma: 0.99
+    extrinsic_strength: 1.0
+    curiosity_gamma: 0.99
+    curiosity_strength: 0.05
+    curiosity_learning_rate: 0.0003
+    curiosity_enabled: true
+    curiosity_encoding_size: 128
+    beta_schedule: linear
+    epsilon_schedule: linear
+    buffer_size: 4096
+    batch_size: 512
+    num_epoch: 3
+    time_horizon: 64
+    hidden_units: 256
+    num_layers: 2
+    max_grad_norm: 0.5
+    value_clip: true
+    init_log_std: -1.0
+max_steps: 2500000
+reward_scale: 0.001
+stage:
+  window: 10000
+  threshold: 5000.0
+  count: 50
+  single_stage: false
+  promote: true
+max_policy_lag: 2
+checkpoint_every: 50
+keep_checkpoints: 5
+seed: 0
