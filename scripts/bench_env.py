@@ -26,6 +26,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from minesar.sim import make_env  # noqa: E402
 
+# The clock of every timed loop: this process's CPU time by default (single-threaded work:
+# time spent waiting for a core on a shared, loaded machine is not counted), or wall time.
+CLOCK = time.process_time
+
 
 def env_rate(layout: str, steps: int, mavlink: bool, seed: int = 0, fast: bool = True) -> tuple[float, float]:
     from minesar.sim.world import MineWorld
@@ -38,7 +42,7 @@ def env_rate(layout: str, steps: int, mavlink: bool, seed: int = 0, fast: bool =
     ugv_acts = rng.integers(0, 8, steps)
     env.reset(seed=seed)
     q0 = env.world.counters.segment_queries
-    t = time.perf_counter()
+    t = CLOCK()
     for i in range(steps):
         if not env.agents:
             env.reset()
@@ -48,7 +52,7 @@ def env_rate(layout: str, steps: int, mavlink: bool, seed: int = 0, fast: bool =
         if "ugv" in env.agents:
             acts["ugv"] = int(ugv_acts[i])
         env.step(acts)
-    dt = time.perf_counter() - t
+    dt = CLOCK() - t
     return steps / dt, (env.world.counters.segment_queries - q0) / steps
 
 
@@ -69,14 +73,14 @@ def floor_rate(layout: str, steps: int, queries_per_step: float, seed: int = 0) 
     ends = list(zip(ex.tolist(), ey.tolist()))
     sq = space.segment_query_first
     dt_step = env.dt
-    t = time.perf_counter()
+    t = CLOCK()
     k = 0
     for _ in range(steps):
         for _ in range(q):
             sq(starts[k], ends[k], 0.0, flt)
             k += 1
         space.step(dt_step)
-    return steps / (time.perf_counter() - t)
+    return steps / (CLOCK() - t)
 
 
 def rss_per_env(layout: str, n: int = 20) -> float:
@@ -103,7 +107,11 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--layout", default="original")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of each measurement (default: %(default)s)")
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                    help="time loops by this process's CPU time (default; robust to other load) or wall time")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     n = max(1, args.steps // args.rounds)
     rates: dict[str, list[float]] = {k: [] for k in ("fast", "ref", "raw", "floor_need", "floor_env")}
     qps = {"fast": 0.0, "ref": 0.0}
@@ -119,7 +127,7 @@ def main() -> int:
     m = {k: float(np.median(v)) for k, v in rates.items()}
     mem = rss_per_env(args.layout)
     print(f"layout={args.layout} steps={n} x {args.rounds} rounds (stage 2, both agents acting), "
-          f"{os.cpu_count()} cpus, load avg {', '.join(f'{x:.1f}' for x in os.getloadavg())}; medians")
+          f"{args.clock} clock, {os.cpu_count()} cpus, load avg {', '.join(f'{x:.1f}' for x in os.getloadavg())}; medians")
     print(f"env steps/s (MAVLink on, fast world)       {m['fast']:10.0f}   ({qps['fast']:.1f} segment queries/step)")
     print(f"env steps/s (MAVLink on, reference world)  {m['ref']:10.0f}   ({qps['ref']:.1f} segment queries/step)   "
           f"fast/reference x{m['fast'] / m['ref']:.2f}")

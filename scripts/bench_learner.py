@@ -48,6 +48,11 @@ from minesar.rollout import Segment  # noqa: E402
 from minesar.sim import make_env  # noqa: E402
 from minesar.sim.spec import ACTION_SPECS, AGENTS  # noqa: E402
 
+# Clock of the single-process parts (1 and 3): CPU time of this process by default (one
+# torch thread, one BLAS thread: waiting for a core on a loaded machine is not counted);
+# part 2 (several processes) always uses wall time.
+CLOCK = time.process_time
+
 
 def _mean_std(xs: list[float]) -> tuple[float, float]:
     a = np.asarray(xs, float)
@@ -95,7 +100,7 @@ def icm_only_time(trainer: AgentTrainer, segs: list[Segment]) -> float:
     n = obs.shape[0]
     n_mb = max(1, -(-n // c.batch_size))
     gen = torch.Generator().manual_seed(1)
-    t = time.perf_counter()
+    t = CLOCK()
     with torch.no_grad():
         trainer.icm.intrinsic_reward(obs, nobs, acts)
     for _ in range(c.num_epoch):
@@ -105,7 +110,7 @@ def icm_only_time(trainer: AgentTrainer, segs: list[Segment]) -> float:
             loss.backward()
             trainer.icm_optimizer.step()
             fwd.item(), inv.item()
-    return time.perf_counter() - t
+    return CLOCK() - t
 
 
 def bench_updates(cfg: TrainerConfig, layout: str, repeats: int, num_envs: int, seed: int) -> dict[str, Any]:
@@ -121,19 +126,22 @@ def bench_updates(cfg: TrainerConfig, layout: str, repeats: int, num_envs: int, 
         variants = {
             "icm": AgentTrainer(a, dataclasses.replace(ac, curiosity_enabled=True), cfg),
             "no_icm": AgentTrainer(a, dataclasses.replace(ac, curiosity_enabled=False), cfg),
+            # the reference computation (AgentTrainer(fast=False)): what the update cost before
+            "icm_reference": AgentTrainer(a, dataclasses.replace(ac, curiosity_enabled=True), cfg, fast=False),
         }
         times: dict[str, list[float]] = {k: [] for k in variants}
         icm_alone: list[float] = []
         for r in range(repeats + 1):  # round 0 warms up (allocator, Adam state)
             order = list(variants) if r % 2 == 0 else list(variants)[::-1]
             for k in order:
-                t0 = time.perf_counter()
+                t0 = CLOCK()
                 variants[k].update(segs, 0)
-                dt = time.perf_counter() - t0
+                dt = CLOCK() - t0
                 if r > 0:
                     times[k].append(dt)
             if r > 0:
                 icm_alone.append(icm_only_time(variants["icm"], segs))
+        t_ref, sd_ref = _mean_std(times["icm_reference"])
         t_icm, sd_icm = _mean_std(times["icm"])
         t_no, sd_no = _mean_std(times["no_icm"])
         t_alone = float(np.mean(icm_alone))
@@ -145,10 +153,12 @@ def bench_updates(cfg: TrainerConfig, layout: str, repeats: int, num_envs: int, 
               f"(ICM {share_diff:.0%} of it; ICM work alone {share_alone:.0%})  "
               f"[{kind}, {ac.num_epoch} epochs x {n_mb} minibatches of ~{ac.batch_size}, "
               f"hidden {ac.hidden_units}x{ac.num_layers}, mean of {repeats}, sd {sd_icm:.2f} s]")
+        print(f"update {a}, reference path (fast=False): {n / t_ref:.0f} samples/s [sd {sd_ref:.2f} s]; "
+              f"fast path x{t_ref / t_icm:.2f} (goal: >= 25000 samples/s on one core)")
         print(f"update {a} without curiosity: {n} samples in {t_no:.2f} s = {n / t_no:.0f} samples/s "
               f"(curiosity makes the update x{t_icm / t_no:.2f} slower) "
               f"[sd {sd_no:.2f} s]")
-        results[a] = {"samples": n, "t_icm": t_icm, "t_no_icm": t_no, "t_icm_alone": t_alone,
+        results[a] = {"samples": n, "t_icm": t_icm, "t_reference": t_ref, "t_no_icm": t_no, "t_icm_alone": t_alone,
                       "icm_share": share_diff, "icm_share_alone": share_alone}
     return results
 
@@ -268,6 +278,10 @@ def bench_collector(cfg: TrainerConfig, layout: str, num_envs: int, steps: int, 
     states = {a: AgentTrainer(a, cfg.agents[a], cfg).policy_state(stage=stage) for a in AGENTS}
     real = Collector(layout, num_envs=num_envs, stage=stage, seed=seed)
     real.set_weights(states, version=0, stage=stage)
+    slow = Collector(layout, num_envs=num_envs, stage=stage, seed=seed)  # torch inference (the old path)
+    slow.set_weights(states, version=0, stage=stage)
+    for pol in slow.policies.values():
+        pol.backend = "torch"
     fake = Collector(layout, num_envs=num_envs, stage=stage, seed=seed)
     fake.set_weights(states, version=0, stage=stage)
     fake.policies = {a: _RandomPolicy(a, float(np.exp(cfg.agents[a].init_log_std)), seed + i)
@@ -298,7 +312,8 @@ def bench_collector(cfg: TrainerConfig, layout: str, num_envs: int, steps: int, 
             return col.env_steps - before
         return f
 
-    blocks = {"inference": col_block(real), "no_inference": col_block(fake), "raw_env": raw_block}
+    blocks = {"inference": col_block(real), "torch_inference": col_block(slow), "no_inference": col_block(fake),
+              "raw_env": raw_block}
     tsum = {k: 0.0 for k in blocks}
     nsum = {k: 0 for k in blocks}
     for k, f in blocks.items():  # warm-up
@@ -306,9 +321,9 @@ def bench_collector(cfg: TrainerConfig, layout: str, num_envs: int, steps: int, 
     rounds = max(1, steps // (horizon * num_envs))
     for r in range(rounds):  # interleaved so machine load hits every variant alike
         for k in (list(blocks) if r % 2 == 0 else list(blocks)[::-1]):
-            t = time.perf_counter()
+            t = CLOCK()
             nsum[k] += blocks[k]()
-            tsum[k] += time.perf_counter() - t
+            tsum[k] += CLOCK() - t
     rate = {k: nsum[k] / tsum[k] for k in blocks}
     us = {k: 1e6 / rate[k] for k in blocks}
     acting = "UAV" if stage == 1 else "UAV+UGV"
@@ -316,7 +331,9 @@ def bench_collector(cfg: TrainerConfig, layout: str, num_envs: int, steps: int, 
           f"collect with inference {rate['inference']:.0f} env steps/s, without inference {rate['no_inference']:.0f}/s, "
           f"bare env loop {rate['raw_env']:.0f}/s")
     print(f"  per env step: inference {us['inference'] - us['no_inference']:.0f} us "
-          f"({(us['inference'] - us['no_inference']) / us['inference']:.0%} of collect), collector bookkeeping "
+          f"({(us['inference'] - us['no_inference']) / us['inference']:.0%} of collect; goal <= 20%; through torch "
+          f"{us['torch_inference'] - us['no_inference']:.0f} us = "
+          f"{(us['torch_inference'] - us['no_inference']) / us['torch_inference']:.0%}), collector bookkeeping "
           f"{us['no_inference'] - us['raw_env']:.0f} us, env {us['raw_env']:.0f} us; "
           f"collect/raw-env rate ratio {rate['inference'] / rate['raw_env']:.2f}")
     return rate
@@ -334,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--collector-steps", type=int, default=4096,
                     help="env steps per variant of the in-process collector rates (default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                    help="clock of parts 1 and 3: CPU time (default, robust to other load) or wall time")
     ap.add_argument("--skip-update", action="store_true", help="skip part 1 (update throughput)")
     ap.add_argument("--skip-local", action="store_true", help="skip part 2 (local run)")
     ap.add_argument("--skip-collector", action="store_true", help="skip part 3 (collector rates)")
@@ -347,8 +366,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     t0 = time.perf_counter()
-    print(f"config {args.config}: buffer_size uav {cfg.agents['uav'].buffer_size}, ugv {cfg.agents['ugv'].buffer_size}; "
+    print(f"{args.clock} clock for parts 1 and 3; config {args.config}: buffer_size uav {cfg.agents['uav'].buffer_size}, ugv {cfg.agents['ugv'].buffer_size}; "
           f"torch threads {torch.get_num_threads()}, {os.cpu_count()} cpus, load avg "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     if not args.skip_update:
