@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--branch", type=int, choices=(0, 1), default=None, help="force the victim's branch")
     args = ap.parse_args(argv)
     from minesar.sim import LayoutError, load_layout, make_env
-    from minesar.sim.render import save_png
+    from minesar.sim.drawing import save_png
     try:
         layout = load_layout(args.layout)
     except LayoutError as e:

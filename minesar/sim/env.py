@@ -366,8 +366,9 @@ class MineEnv(ParallelEnv):
     def render(self):
         if self.render_mode is None:
             return None
-        from minesar.sim.render import render_rgb
-        return render_rgb(self)
+        from minesar.sim.drawing import render_rgb
+        return render_rgb(self.layout, self.victim_branch, self.world.obstacles, self.trajectory,
+                          f"t={self.t * self.dt:.1f}s stage {self.stage}")
 
     def close(self) -> None:
         pass

@@ -1,6 +1,8 @@
 """Top-down drawings of a mine: walls, obstacles, both possible victim places, trajectories.
 
-matplotlib with the Agg backend (no screen needed); imported only when drawing.
+matplotlib with the Agg backend (no screen needed); imported only when drawing. It takes
+layouts and trajectories, not the env, so it depends on nothing the env depends on it for
+(``MineEnv.render`` calls ``render_rgb``; the ``python -m minesar.render`` CLI calls ``save_png``).
 """
 from __future__ import annotations
 
@@ -9,7 +11,6 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from minesar.sim.env import MineEnv
     from minesar.sim.layout import Layout
 
 
@@ -60,11 +61,13 @@ def draw_trajectories(ax, trajectories: dict[str, Sequence[Sequence[float]]]) ->
     ax.legend(loc="upper left", fontsize=8)
 
 
-def render_rgb(env: "MineEnv", dpi: int = 60) -> np.ndarray:
-    fig, ax = _figure(env.layout, dpi=dpi)
-    draw_layout(ax, env.layout, env.victim_branch, env.world.obstacles)
-    draw_trajectories(ax, env.trajectory)
-    ax.set_title(f"t={env.t * env.dt:.1f}s stage {env.stage}")
+def render_rgb(layout: "Layout", victim_branch: int | None, obstacles, trajectories: dict, title: str = "",
+               dpi: int = 60) -> np.ndarray:
+    """One RGB frame (H, W, 3) of the layout with the trajectories so far."""
+    fig, ax = _figure(layout, dpi=dpi)
+    draw_layout(ax, layout, victim_branch, obstacles)
+    draw_trajectories(ax, trajectories)
+    ax.set_title(title)
     fig.canvas.draw()
     buf = np.asarray(fig.canvas.buffer_rgba())
     return np.ascontiguousarray(buf[..., :3])
