@@ -253,6 +253,9 @@ class FlightBridge:
         """Arm, then OFFBOARD once the vehicle has seen a setpoint stream (retries every 0.5 s)."""
         if not side.sending or time.monotonic() - side.last_request < RETRY_S:
             return
+        if side.offboard_done and not self.running and side.mode != px4.MODE_OFFBOARD \
+                and time.monotonic() - side.last_request > 4 * RETRY_S:
+            side.offboard_done = False  # fell out before the start (e.g. a failsafe while waiting): ask again
         if not side.armed:
             if side.setpoints_sent > 0:
                 self._command(side, px4.CMD_ARM_DISARM, 1.0)

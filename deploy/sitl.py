@@ -231,17 +231,29 @@ class MineSITL:
             v.receive(self.now_ms)
 
     def _await_setpoints(self) -> None:
-        """Lockstep: each OFFBOARD vehicle's setpoint must answer the last telemetry tick."""
+        """Lockstep: each vehicle that streams setpoints must answer the last telemetry tick.
+
+        While an episode runs that is every acting vehicle in OFFBOARD; before it starts, every
+        vehicle whose previous setpoint answered the tick before (so a frozen world waiting for
+        arming cannot run its clock past the setpoint-loss timeout while a client is busy)."""
         last_sent = self.now_ms  # the telemetry streamed at the end of the previous loop
+        if self.state == "running":
+            waiting = [v for a, v in self.vehicles.items() if a in self.env.agents and v.offboard and v.armed]
+        else:
+            prev = last_sent - int(round(self.dt_ms))
+            waiting = [v for v in self.vehicles.values() if v.setpoint_tag_ms >= max(0, prev - 1)]
         deadline = time.monotonic() + 1.0
-        waiting = [v for a, v in self.vehicles.items() if a in self.env.agents and v.offboard and v.armed]
         while any(v.setpoint_tag_ms < last_sent for v in waiting):
             if time.monotonic() > deadline:
                 self.lockstep_timeouts += 1
+                if not self.quiet:
+                    late = ", ".join(v.name for v in waiting if v.setpoint_tag_ms < last_sent)
+                    print(f"[sitl {self.now_ms / 1000:8.1f}s] lockstep: no setpoint from {late} within 1 s", flush=True)
                 return
             time.sleep(0.0002)
             self._receive()
-            waiting = [v for v in waiting if v.offboard]
+            if self.state == "running":
+                waiting = [v for v in waiting if v.offboard]
 
     def _stream(self) -> None:
         t = self.now_ms
@@ -267,6 +279,8 @@ class MineSITL:
             for v in self.vehicles.values():
                 v.check_failsafe(self.now_ms)
             if self.state == "waiting":
+                if self.lockstep:
+                    self._await_setpoints()
                 self._maybe_start()
             if self.state == "running":
                 if self.lockstep:
