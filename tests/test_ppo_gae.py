@@ -73,3 +73,50 @@ def test_flat_segments_of_different_lengths_do_not_leak():
         start += k
     with pytest.raises(ValueError, match="lengths"):
         gae_flat(r, v, nv, term, trunc, [1, 2], 0.99, 0.95)
+
+
+def _reference(r, v, nv, term, trunc, gamma, lam):
+    """Plain python, float64, one segment."""
+    a, out = 0.0, [0.0] * len(r)
+    for t in range(len(r) - 1, -1, -1):
+        d = float(r[t]) + gamma * float(nv[t]) * (0.0 if term[t] else 1.0) - float(v[t])
+        a = d + gamma * lam * (0.0 if (term[t] or trunc[t]) else 1.0) * a
+        out[t] = a
+    return np.array(out)
+
+
+def test_gae_accepts_integer_flags_and_computes_in_float64():
+    """0/1 integer flags mean what booleans mean (``~`` on an int array would not), and
+    float32 inputs are accumulated in float64 (a float32 recursion drifts over long T)."""
+    rng = np.random.default_rng(0)
+    t = 400
+    r = (rng.normal(size=t) * 1e3).astype(np.float32)
+    v = (rng.normal(size=t) * 1e3).astype(np.float32)
+    nv = (rng.normal(size=t) * 1e3).astype(np.float32)
+    term = (rng.random(t) < 0.02).astype(np.int64)
+    trunc = (rng.random(t) < 0.02).astype(np.int64)
+    adv, ret = gae(r, v, nv, term, trunc, 0.999, 0.99)
+    want = _reference(r, v, nv, term.astype(bool), trunc.astype(bool), 0.999, 0.99)
+    assert adv.dtype == np.float32 and ret.dtype == np.float32
+    assert np.array_equal(adv, want.astype(np.float32))
+    assert np.array_equal(ret, (want + v.astype(np.float64)).astype(np.float32))
+
+
+def test_gae_flat_keeps_each_segments_flags():
+    rng = np.random.default_rng(1)
+    lengths = [5, 3, 7]
+    n = sum(lengths)
+    r, v, nv = (rng.normal(size=n) for _ in range(3))
+    term = np.zeros(n, bool)
+    trunc = np.zeros(n, bool)
+    term[2], trunc[9], trunc[11] = True, True, True
+    adv, ret = gae_flat(r, v, nv, term, trunc, lengths, 0.9, 0.8)
+    want, i = [], 0
+    for n_i in lengths:
+        want.append(_reference(r[i:i + n_i], v[i:i + n_i], nv[i:i + n_i], term[i:i + n_i], trunc[i:i + n_i],
+                               0.9, 0.8))
+        i += n_i
+    assert np.allclose(adv, np.concatenate(want), atol=1e-5)
+    assert np.allclose(ret, np.concatenate(want) + v, atol=1e-5)
+    with pytest.raises(ValueError, match="lengths sum to 14, arrays have 15"):
+        gae_flat(r, v, nv, term, trunc, [5, 3, 6], 0.9, 0.8)

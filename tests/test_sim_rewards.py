@@ -65,3 +65,58 @@ def test_ugv_progress_potential_and_literal():
 def test_bad_shaping_refused():
     with pytest.raises(ValueError, match="shaping"):
         RewardParams(shaping="sometimes")
+
+
+# ---- boundaries and the terms that must be zero (mutation testing)
+def _uav(p, **kw):
+    from minesar.sim.rewards import uav_terms
+    args = dict(x_prev=1.0, x=2.0, d_prev=10.0, d_t=9.0, x_cross=20.0, d_cross=12.0, arrived=False, collided=False)
+    args.update(kw)
+    return uav_terms(p, **args)
+
+
+def _ugv(p, **kw):
+    from minesar.sim.rewards import ugv_terms
+    args = dict(x_prev=1.0, x=2.0, d_prev=10.0, d_t=9.0, x_cross=20.0, d_cross=12.0, d_to_uav=10.0, theta_2=3.0,
+                x_uav=5.0, arrived=False, collided=False)
+    args.update(kw)
+    return ugv_terms(p, **args)
+
+
+def test_uav_boundaries():
+    from minesar.sim.rewards import RewardParams, uav_potential
+    p = RewardParams()
+    assert uav_potential(20.0, 3.0, 20.0, 12.0) == 0.0          # at the fork: not past it
+    assert uav_potential(19.0, 3.0, 20.0, 12.0) == 0.0
+    assert uav_potential(20.5, 3.0, 20.0, 12.0) == pytest.approx(0.75)
+    assert _uav(p, x_prev=2.0, x=2.0)["forward"] == 0.0          # no progress, no forward reward
+    assert _uav(p, x_prev=19.0, x=20.0)["forward"] == 0.0        # reaching the fork is not before it
+    assert _uav(p)["forward"] == p.uav_forward
+    t = _uav(p)
+    assert t["arrive"] == 0.0 and t["collision"] == 0.0 and t["time"] == p.uav_time and t["approach"] == 0.0
+    lit = RewardParams(shaping="literal")
+    assert _uav(lit, x=20.0)["approach"] == 0.0                  # literal form: only past the fork
+    assert _uav(lit, x=19.0)["approach"] == 0.0
+    assert _uav(lit, x=21.0, d_t=3.0)["approach"] == pytest.approx(lit.alpha * 0.75)
+
+
+def test_ugv_boundaries():
+    from minesar.sim.rewards import RewardParams, ugv_potential
+    p = RewardParams()
+    assert ugv_potential(20.0, 12.0, 20.0, 12.0, p) == pytest.approx(p.c_r1)     # at the fork: second form
+    assert ugv_potential(10.0, 12.0, 20.0, 12.0, p) == pytest.approx(p.c_r1 / 2)
+    t = _ugv(p)
+    assert t["arrive"] == 0.0 and t["collision"] == 0.0 and t["distance"] == 0.0 and t["follow"] == 0.0
+    assert _ugv(p, arrived=True)["arrive"] == p.ugv_arrive and _ugv(p, collided=True)["collision"] == p.ugv_collision
+    assert _ugv(p, d_to_uav=3.0)["distance"] == 0.0 and _ugv(p, d_to_uav=2.9)["distance"] == p.ugv_distance
+    assert _ugv(p, x=5.0, x_uav=5.0)["follow"] == 0.0 and _ugv(p, x=5.1, x_uav=5.0)["follow"] == p.ugv_follow
+
+
+def test_reward_params_from_dict():
+    from minesar.sim.rewards import RewardParams
+    assert RewardParams.from_dict({"alpha": 10.0, "shaping": "literal"}) == RewardParams(alpha=10.0, shaping="literal")
+    assert RewardParams.from_dict({}) == RewardParams()
+    with pytest.raises(ValueError, match=r"rewards: unknown key\(s\) \['alfa', 'beta'\]"):
+        RewardParams.from_dict({"alfa": 1.0, "beta": 2.0})
+    with pytest.raises(ValueError, match="rewards.shaping: 'both' is not one of"):
+        RewardParams(shaping="both")
