@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m minesar.eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", required=True, help="learner checkpoint, run folder, or policy folder")
-    ap.add_argument("--layout", default="original", help="original, complex, or a layout YAML file")
+    ap.add_argument("--layout", default="original", help="a builtin (original, complex, hard, hard-complex) or a layout YAML file")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")

@@ -12,7 +12,7 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m minesar.render", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--layout", default="original", help="builtin name (original, complex) or a YAML file")
+    ap.add_argument("--layout", default="original", help="builtin name (original, complex, hard, hard-complex) or a YAML file")
     ap.add_argument("--out", default="layout.png", help="PNG file to write")
     ap.add_argument("--episode", action="store_true",
                     help="run one episode of the scripted UAV/UGV pair and draw its trajectories")

@@ -20,7 +20,10 @@ import numpy as np
 import yaml
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "layouts"
-BUILTIN_LAYOUTS = ("original", "complex")
+# original / complex: the paper's training and generalisation worlds. hard / hard-complex: the same two
+# geometries with the UAV starting low, where the victim's branch cannot be told from the fork centre
+# (exploration matters; minesar.sim.visibility). docs/world.md has the table of what differs and why.
+BUILTIN_LAYOUTS = ("original", "complex", "hard", "hard-complex")
 
 OBSTACLE_KINDS = ("pillar", "rock")
 
@@ -275,7 +278,7 @@ def _build(data: dict[str, Any], source: str) -> Layout:
 
 
 def load_layout(spec: str | Path | Layout, **overrides: Any) -> Layout:
-    """A builtin name ("original", "complex"), a YAML path, or a Layout; overrides replace fields."""
+    """A builtin name (``BUILTIN_LAYOUTS``), a YAML path, or a Layout; overrides replace fields."""
     if isinstance(spec, Layout):
         base = spec.to_dict()
         base["obstacles"] = [dataclasses.asdict(o) for o in spec.obstacles]
