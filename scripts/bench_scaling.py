@@ -214,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in counts:
             per = (base - z[n]) / (n - counts[0]) if n != counts[0] else 0.0
             lines.append(f"   Zenoh, {n} actor(s) x {max(1, args.envs // n)} envs   {z[n]:9.0f}   x{z[n] / base:.2f}"
-                         + (f"   ({per:+.0f} samples/s lost per added actor)" if n != counts[0] else ""))
+                         + (f"   ({per:.0f} samples/s lost per added actor)" if n != counts[0] else ""))
         for w in (1, 2):
             lines.append(f"   in-process, {w} worker(s)          {loc[w]:9.0f}   x{loc[w] / base:.2f} of Zenoh {counts[0]}")
     lines.append(f"load avg at end {_load()}")
