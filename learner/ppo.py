@@ -38,9 +38,9 @@ from minesar.rollout import Segment
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents
-# Adam as one fused kernel per step instead of a dozen ops per parameter tensor: the same
-# update rule (float rounding aside), a tenth of the optimiser's time on CPU.
-_FUSED: dict[str, bool] = {"fused": True}
+# Adam as one fused kernel per step instead of several ops per parameter tensor: the same
+# update rule to float rounding (tests/test_fast_update.py), fewer passes over the weights.
+FUSED_ADAM = True
 ADAM_EPS = 1e-5        # CleanRL; ML-Agents uses torch's default 1e-8 (no difference that matters)
 
 
@@ -111,7 +111,7 @@ class AgentTrainer:
 
     def _adam_kw(self) -> dict[str, bool]:
         # fused Adam exists for CPU and CUDA tensors; anything else takes torch's default
-        return dict(_FUSED) if self.fast and self.device.type in ("cpu", "cuda") else {}
+        return {"fused": True} if FUSED_ADAM and self.fast and self.device.type in ("cpu", "cuda") else {}
 
     # --- schedules ---------------------------------------------------------------------
     def hyperparameters(self, env_steps_total: int) -> dict[str, float]:
