@@ -10,8 +10,8 @@ times each, so load from other processes hits both alike:
 The rate is samples ingested per second between updates after the first 20 % of the run
 (start-up excluded), from each run's metrics.jsonl. On a machine shared with other work the
 wall rate measures the share of the cores a run got as much as its cost, so the CPU time
-the learner and its workers used per env step (getrusage of the finished process tree,
-start-up included) is printed too: it is the work a sample costs, and cores / that cost is
+the learner and its workers used per env step between the first and last counted update
+(psutil samples of the process tree every 0.25 s; start-up excluded) is printed too: it is the work a sample costs, and cores / that cost is
 the most an idle machine could reach. Printed: each run, the medians, the ratios, the load.
 
     .venv/bin/python scripts/bench_e2e.py [--baseline aca256a] [--seconds 40] [--rounds 2]
@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -56,18 +55,44 @@ def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict
     if (tree / "learner" / "tensorboard.py").exists():
         cmd.append("--no-tensorboard")
     env = dict(os.environ, PYTHONPATH=str(tree))
-    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   timeout=seconds + 180, check=True)
-    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)  # learner + its workers, startup included
+    import psutil
+    t0, t0_wall = time.monotonic(), time.time()
+    proc = subprocess.Popen(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    samples: list[tuple[float, float]] = []  # (seconds since start, CPU seconds of the process tree)
+    ps = psutil.Process(proc.pid)
+    while proc.poll() is None:
+        try:
+            tree_procs = [ps, *ps.children(recursive=True)]
+            cpu = 0.0
+            for p in tree_procs:
+                try:
+                    c = p.cpu_times()
+                    cpu += c.user + c.system
+                except psutil.NoSuchProcess:
+                    pass
+            samples.append((time.monotonic() - t0, cpu))
+        except psutil.NoSuchProcess:
+            break
+        time.sleep(0.25)
+    if proc.wait(timeout=seconds + 180) != 0:
+        raise RuntimeError(f"{tree}: learner exited with {proc.returncode}")
     all_rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
     rows = [r for r in all_rows if r["wall_s"] >= 0.2 * seconds]
-    if len(rows) < 2:
+    if len(rows) < 2 or len(samples) < 2:
         return {"rate": float("nan"), "update_s": float("nan"), "cpu_us": float("nan")}
     rate = sum(r["samples_ingested"] for r in rows[1:]) / (rows[-1]["wall_s"] - rows[0]["wall_s"])
+    # CPU of the whole tree between the first and last counted update (start-up excluded).
+    # metrics' wall_s counts from LearnerCore's start, which writes config.yaml: its mtime
+    # places wall_s on this clock (to the 0.25 s sampling period, alike for both trees)
+    off = (run_dir / "config.yaml").stat().st_mtime - t0_wall
+
+    def cpu_at(t: float) -> float:
+        best = min(samples, key=lambda x: abs(x[0] - off - t))
+        return best[1]
+    cpu = cpu_at(rows[-1]["wall_s"]) - cpu_at(rows[0]["wall_s"])
+    steps = rows[-1]["env_steps"] - rows[0]["env_steps"]
     return {"rate": rate, "update_s": statistics.mean(r["update_s"] for r in rows),
-            "cpu_us": 1e6 * cpu / max(1, all_rows[-1]["env_steps"])}
+            "cpu_us": 1e6 * cpu / max(1, steps)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             ncpu = os.cpu_count() or 1
             lines.append(f"workers {w}: baseline {med['baseline']:7.0f} env steps/s (update {upd['baseline']:.2f} s), "
                          f"this {med['this']:7.0f} (update {upd['this']:.2f} s): x{med['this'] / med['baseline']:.2f}")
-            lines.append(f"           CPU per env step (learner + workers, startup included): baseline "
+            lines.append(f"           CPU per env step (learner + workers, start-up excluded): baseline "
                          f"{cpu['baseline']:.0f} us, this {cpu['this']:.0f} us: x{cpu['baseline'] / cpu['this']:.2f} "
                          f"less work; {ncpu} idle cores at that cost: {ncpu * 1e6 / cpu['baseline']:.0f} vs "
                          f"{ncpu * 1e6 / cpu['this']:.0f} env steps/s at most")
