@@ -6,6 +6,7 @@
 #
 #   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands (default: all)
 #   MUTATION_JOBS=2 scripts/mutation.sh stage
+#   MUTATION_REPORT_ONLY=1 scripts/mutation.sh messages   # summarise the last run again
 #
 # Output: one line per module "MODULE killed K of N (P%) survived S no_tests T timeout U", the
 # surviving mutant names, and mutmut's results in /tmp/minesar-mutation/MODULE/. Survivors that
@@ -26,7 +27,7 @@ mkdir -p "$OUT"
 
 # module -> "file | source paths | tests | mutant-name filter (empty: all of the file's)"
 declare -A SPEC=(
-    [env]="minesar/sim/env.py|minesar|tests/test_sim_env.py tests/test_episode_rules.py|"
+    [env]="minesar/sim/env.py|minesar|tests/test_sim_env.py tests/test_episode_rules.py tests/test_env_contract.py tests/test_sim_sensors.py|"
     [rewards]="minesar/sim/rewards.py|minesar|tests/test_sim_rewards.py|"
     [stage]="learner/stage.py|minesar learner|tests/test_stage_controller.py tests/test_algorithm1_core.py|"
     [gae]="learner/gae.py|minesar learner|tests/test_ppo_gae.py|"
@@ -42,6 +43,8 @@ for m in "${MODULES[@]}"; do
     if [ -z "$spec" ]; then echo "mutation.sh: unknown module $m (known: ${!SPEC[*]})" >&2; exit 2; fi
     IFS='|' read -r file sources tests filter <<<"$spec"
     work="$OUT/$m"
+    t0=$(date +%s)
+    if [ "${MUTATION_REPORT_ONLY:-0}" != 1 ]; then   # MUTATION_REPORT_ONLY=1: summarise the last run again
     rm -rf "$work"
     mkdir -p "$work"
     # the work tree as it is (tracked and new files, not ignored ones)
@@ -53,10 +56,10 @@ for m in "${MODULES[@]}"; do
         echo "pytest_add_cli_args_test_selection="; for t in $tests; do echo "    $t"; done
         echo "also_copy=configs"
     } > "$work/setup.cfg"
-    t0=$(date +%s)
     # shellcheck disable=SC2086
     (cd "$work" && "$MUTMUT" run --max-children "$JOBS" $filter > run.log 2>&1) || {
         echo "$m: mutmut failed, see $work/run.log" >&2; tail -20 "$work/run.log" >&2; continue; }
+    fi
     (cd "$work" && "$MUTMUT" results --all true > results.txt 2>&1 || true)
     "$PY" - "$work" "$m" "$filter" "$(( $(date +%s) - t0 ))" <<'PY'
 import fnmatch, json, re, sys
@@ -74,10 +77,46 @@ n, k = len(status), count("killed")
 surv = sorted(k_ for k_, v in status.items() if v == "survived")
 print(f"{name}: killed {k} of {n} ({100.0 * k / max(n, 1):.1f}%) survived {len(surv)} "
       f"no_tests {count('no tests')} timeout {count('timeout')} ({secs} s)")
+# a survivor whose change is only inside string literals (error wording, "XX..XX", upper case) or
+# that replaces a raise's message by None: the behaviour is the same, only the text differs
+import io, subprocess, tokenize
+
+def strip_strings(code: str) -> str:
+    try:
+        toks = [t for t in tokenize.generate_tokens(io.StringIO(code.strip() + "\n").readline)
+                if t.type not in (tokenize.NL, tokenize.NEWLINE, tokenize.COMMENT)]
+    except (tokenize.TokenError, IndentationError, SyntaxError):
+        return code
+    return " ".join("S" if t.type == tokenize.STRING or t.type == getattr(tokenize, "FSTRING_MIDDLE", -1)
+                    else t.string for t in toks)
+
+def text_only(mutant: str) -> bool:
+    out = subprocess.run([str(Path(sys.executable).with_name("mutmut")), "show", mutant], cwd=work,
+                         capture_output=True, text=True).stdout.splitlines()
+    old = [x[1:] for x in out if x.startswith("-") and not x.startswith("---")]
+    new = [x[1:] for x in out if x.startswith("+") and not x.startswith("+++")]
+    if not old or len(old) != len(new):
+        return False
+    for a, b in zip(old, new):
+        if strip_strings(a) == strip_strings(b):
+            continue
+        if "raise" in a and "(None)" in b:
+            continue
+        # WireError("reason", detail) -> WireError("reason", None) / WireError("reason", ): the detail text only
+        ra = re.search(r'WireError\(("\w+"), ', a)
+        if ra and re.search(r'WireError\(' + re.escape(ra.group(1)) + r', ?(None)?\)', b):
+            continue
+        return False
+    return True
+
+text = [s for s in surv if text_only(s)]
+print(f"    of the survivors, {len(text)} change only an error message's text; "
+      f"without them: killed {k} of {n - len(text)} ({100.0 * k / max(n - len(text), 1):.1f}%)")
 for s in surv:
-    print(f"    survived {s}")
+    print(f"    survived {s}{'  (message text only)' if s in text else ''}")
 for s in sorted(k_ for k_, v in status.items() if v == "no tests"):
     print(f"    no tests {s}")
-(work / "summary.json").write_text(json.dumps({"module": name, "killed": k, "total": n, "status": status}, indent=1))
+(work / "summary.json").write_text(json.dumps({"module": name, "killed": k, "total": n, "text_only": text,
+                                               "status": status}, indent=1))
 PY
 done
