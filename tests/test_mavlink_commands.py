@@ -412,3 +412,27 @@ def test_stale_signed_stream_rejected(monkeypatch) -> None:
     # the refused stale stream locked nobody out: a current stream still passes
     assert len(dec.decode(CommandEncoder(signing_key=KEY, link_id=7).encode(RateThrustCommand(0, 0, 0, 0.5), 0))) == 1
     assert dec.rejected == {"bad_signature": 1}
+
+
+def test_rejections_and_acceptances_are_counted_not_flagged() -> None:
+    """Every reason counts each frame (two bad frames: 2), and accepted counts across calls."""
+    dec = CommandDecoder()
+    bad = [heartbeat(), raw_frame(target_system=9), raw_frame(type_mask=0), raw_frame(rates=(math.nan, 0.0, 0.0)),
+           raw_frame(thrust=1.5)]
+    for _ in range(2):
+        for b in bad:
+            assert dec.decode(b) == []
+    assert dec.rejected == {"wrong_msg_id": 2, "wrong_target": 2, "wrong_type_mask": 2, "nonfinite": 2,
+                            "thrust_range": 2}
+    assert len(dec.decode(raw_frame() + raw_frame())) == 2 and len(dec.decode(raw_frame())) == 1
+    assert dec.accepted == 3
+
+
+def test_encoder_defaults_are_a_gcs_talking_to_vehicle_1() -> None:
+    buf = CommandEncoder().encode(RateThrustCommand(0.1, 0.2, 0.3, 0.4), 5)
+    m = mavlink2.MAVLink(None, 0, 0).decode(bytearray(buf))
+    assert (m.get_srcSystem(), m.get_srcComponent()) == (255, 190)
+    assert (m.target_system, m.target_component, m.type_mask, m.time_boot_ms) == (1, 1, 128, 5)
+    assert list(m.q) == [1.0, 0.0, 0.0, 0.0]
+    signed = CommandEncoder(signing_key=KEY).encode(RateThrustCommand(0, 0, 0, 0.5), 0)
+    assert signed[-13] == 0    # default link id 0 (first byte of the 13-byte signature block)
