@@ -40,3 +40,14 @@ def test_clipped_value_loss_by_hand():
     v2 = torch.stack([v, v], 1)
     assert clipped_value_loss(v2, torch.stack([old, old], 1), torch.stack([ret, ret], 1), 0.2).item() == pytest.approx(0.89)
     assert math.isfinite(clipped_value_loss(v, v, ret, 0.2).item())
+
+
+def test_clipped_surrogate_with_old_logp_and_large_advantages():
+    """old_logp != 0 and |A| != 1, so ratio = exp(logp - old) and r * A (not r / A) matter."""
+    old = torch.tensor([-1.0, -2.0, 0.5])
+    ratio = torch.tensor([1.1, 0.6, 1.5])
+    adv = torch.tensor([4.0, -3.0, 2.5])
+    logp = old + ratio.log()
+    loss = clipped_surrogate_loss(logp, old, adv, 0.2)
+    # r*A: 4.4, -1.8, 3.75; clip(r)*A: 4.4, -2.4, 3.0; min: 4.4, -2.4, 3.0 -> mean 5/3
+    assert loss.item() == pytest.approx(-(4.4 - 2.4 + 3.0) / 3, abs=1e-5)
