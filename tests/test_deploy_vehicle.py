@@ -167,3 +167,14 @@ def test_signing_refuses_and_counts(client_key, reason) -> None:
     good.sysid = 1
     pump(v, c, 10)
     assert v.setpoint is not None
+
+
+def test_bridge_and_sitl_import_no_torch() -> None:
+    """deploy.fly runs on a companion computer: onnxruntime + pymavlink, no torch (and no pymunk)."""
+    import subprocess
+    import sys
+    code = ("import sys, deploy.fly, deploy.bridge, deploy.runtime, deploy.manifest; "
+            "print(sorted(m for m in ('torch', 'pymunk', 'zenoh', 'pettingzoo') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
