@@ -36,3 +36,12 @@ def test_eval_cli_on_a_shipped_model() -> None:
                         "--episodes", "4", "--workers", "1"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "success rate" in r.stdout and "stage 2" in r.stdout
+
+
+def test_readme_models_table_is_generated() -> None:
+    """The README's models table is what scripts/models_table.py makes of the committed JSON."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import models_table
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split(models_table.BEGIN, 1)[1].split(models_table.END, 1)[0]
+    assert block.strip() == models_table.table(ROOT).strip()
