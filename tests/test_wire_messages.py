@@ -568,3 +568,85 @@ def test_net_layout_counts_layers():
     assert lay["trunk.body.4.weight"] == (8, 8) and lay["trunk.body.0.weight"] == (8, OBS_DIM["uav"])
     assert "trunk.body.6.weight" not in lay and lay["log_std"] == (4,)
     assert "log_std" not in M.net_layout("ugv", net_kwargs_for("ugv"))
+
+
+# ---------------------------------------------------------------- edges (mutation testing)
+def test_weights_input_types_on_encode():
+    w = make_agents()["uav"]
+    assert reason(encode_weights, RUN, 1, 1, {"uav": 5}) == "type"
+    assert reason(encode_weights, RUN, 1, 1, {"uav": {"net": w.net, "net_kwargs": w.net_kwargs,
+                                                      "obs_norm": [1, 2]}}) == "type"
+    assert reason(encode_weights, RUN, 1, 1, {"uav": {"net": [1], "net_kwargs": w.net_kwargs,
+                                                      "obs_norm": w.obs_norm}}) == "type"
+    assert reason(encode_weights, RUN, 1, 1, {"uav": {"net": w.net, "net_kwargs": w.net_kwargs,
+                                                      "obs_norm": {"mean": w.obs_norm.mean}}}) == "missing_key"
+    assert reason(encode_weights, RUN, 1, 1, {"uav": {"net": w.net, "obs_norm": w.obs_norm}}) == "missing_key"
+    bad = make_agents()
+    bad["uav"].net_kwargs = [1, 2]
+    assert reason(encode_weights, RUN, 1, 1, bad) == "type"
+    bad = make_agents()
+    bad["uav"].obs_norm.mean = bad["uav"].obs_norm.mean.astype(np.int64)
+    assert reason(encode_weights, RUN, 1, 1, bad) == "dtype"
+    bad = make_agents()
+    bad["uav"].obs_norm.var[0] = np.inf
+    assert reason(encode_weights, RUN, 1, 1, bad) == "nonfinite"
+    bad = make_agents()
+    bad["uav"].obs_norm.count = -1.0
+    assert reason(encode_weights, RUN, 1, 1, bad) == "value"
+    ok = make_agents()
+    ok["uav"].obs_norm.var[0] = 0.0            # zero variance is allowed, count 0 too
+    ok["uav"].obs_norm.count = 0.0
+    encode_weights(RUN, 1, 1, ok)
+
+
+def test_jsonable_limits():
+    def enc(kw_extra):
+        w = make_agents()
+        w["uav"].net_kwargs = dict(w["uav"].net_kwargs, **kw_extra)
+        return encode_weights(RUN, 1, 1, w)
+    for v in (2**63, -(2**63) - 1):
+        assert reason(enc, {"x": v}) == "value"
+    assert reason(enc, {"x": {1: 2}}) == "type"
+    assert reason(enc, {"x": [1, float("inf")]}) == "nonfinite"
+    assert reason(enc, {"x": object()}) == "type"
+    # the edges themselves pass the json check (and are then refused as unknown architecture keys)
+    assert reason(enc, {"x": [2**63 - 1, -(2**63), None, True, "s", 1.5, [[]], {"a": {}}]}) == "architecture"
+    deep: dict = {}
+    node = deep
+    for _ in range(M.MAX_KWARGS_DEPTH - 1):     # exactly MAX_KWARGS_DEPTH levels below net_kwargs
+        node["x"] = {}
+        node = node["x"]
+    assert reason(enc, {"d": deep}) == "architecture"
+    node["x"] = {}
+    assert reason(enc, {"d": deep}) == "too_large"
+    lst: list = []
+    cur = lst
+    for _ in range(M.MAX_KWARGS_DEPTH):
+        cur.append([])
+        cur = cur[0]
+    assert reason(enc, {"l": lst}) == "too_large"
+
+
+def test_status_extra_limits():
+    ext = {f"k{i}": i for i in range(M.MAX_EXTRA)}
+    assert decode_status(status_bytes(extra=ext)).extra == ext
+    assert reason(status_bytes, extra={**ext, "one_more": 1}) == "too_large"
+    assert reason(status_bytes, extra=[1]) == "type"
+    assert decode_status(status_bytes(extra={"a": -(2**63), "b": np.int32(4), "c": 2.5})).extra == \
+        {"a": -(2**63), "b": 4, "c": 2.5}
+    assert reason(status_bytes, extra={"a": math.nan}) == "nonfinite"
+    assert reason(status_bytes, extra={"": 1}) == "value"
+    assert reason(decode_status, mutate(status_bytes(), lambda o: o.update(extra=[1]))) == "type"
+
+
+def test_segment_length_edges():
+    decode_segment(traj_bytes(t=1))                               # one step is a segment
+    decode_segment(traj_bytes(t=10), max_t=10)                    # exactly max_t too
+    seg = make_segment(t=4)
+    seg.obs = seg.obs[:, 0]                                       # 1-D obs
+    assert reason(encode_segment, RUN, "a", seg) == "shape"
+    seg = make_segment(t=4)
+    seg.logp = list(seg.logp)
+    assert reason(encode_segment, RUN, "a", seg) == "type"
+    assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(episodes={"a": 1}))) == "type"
+    assert decode_segment(traj_bytes(t=3))[1].episodes[0].length == 3
