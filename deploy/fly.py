@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 
 
@@ -33,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="wait this long for the vehicles (s)")
     args = ap.parse_args(argv)
     from deploy.bridge import FlightBridge, VehicleLost
+    from deploy.cli import stop_on_signals
     from deploy.link import read_signing_key
     if args.episodes is not None and args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
@@ -45,10 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    def _stop(signum, frame):  # noqa: ARG001
-        bridge.stop = True
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_on_signals(bridge)
     print(f"fly: {args.policy} -> UAV {args.uav}" + (f", UGV {args.ugv}" if args.ugv else ""), flush=True)
     code = 0
     try:

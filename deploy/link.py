@@ -105,3 +105,15 @@ def read_signing_key(path: str | Path) -> bytes:
     if not text:
         raise ValueError(f"signing key {p}: empty file")
     return hashlib.sha256(text).digest()
+
+
+def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct UDP ports free on ``host`` right now (for tests and benchmarks on loopback)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind((host, 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import time
 from typing import Any
@@ -37,6 +36,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
+from deploy.cli import stop_on_signals
 from deploy.link import UdpLink, read_signing_key
 from deploy.vehicle import Vehicle
 from minesar.mavlink import DownBeams, ObstacleSectors, TelemetryEncoder, beam_quaternion
@@ -340,10 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    def _stop(signum, frame):  # noqa: ARG001
-        sitl.stop = True
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_on_signals(sitl)
     print(f"sitl: {args.layout}, UAV sys 1 -> {args.uav}, UGV sys 2 -> {args.ugv}, "
           f"{'lockstep ' if args.lockstep else ''}speed {args.speed:g}x", flush=True)
     summary = sitl.run()

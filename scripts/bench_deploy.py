@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,18 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def free_ports(n: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def fly(policy: Path, layout: str, episodes: int, seed: int, speed: float, lockstep: bool, tmp: Path) -> tuple[dict, dict, float]:
-    pu, pg = free_ports(2)
+    from deploy.link import free_udp_ports
+    pu, pg = free_udp_ports(2)
     sitl_json, fly_json = tmp / f"sitl-{layout}.json", tmp / f"fly-{layout}.json"
     sitl_cmd = [sys.executable, "-m", "deploy.sitl", "--layout", layout, "--seed", str(seed), "--episodes", str(episodes),
                 "--uav", f"udpout:127.0.0.1:{pu}", "--ugv", f"udpout:127.0.0.1:{pg}", "--speed", str(speed),

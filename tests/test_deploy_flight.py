@@ -16,6 +16,7 @@ pytest.importorskip("onnxruntime")
 
 from deploy import px4  # noqa: E402
 from deploy.bridge import FlightBridge  # noqa: E402
+from deploy.link import free_udp_ports  # noqa: E402
 from deploy.sitl import MineSITL  # noqa: E402
 from minesar.mavlink import FrameWriter  # noqa: E402
 
@@ -23,19 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(1, 33))
 
 
-def free_ports(n: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def fly(policy: Path, episodes: int, stage: int = 2, layout: str = "original", seed: int = 0, key: bytes | None = None,
         tlog: Path | None = None, during=None) -> tuple[dict, dict, MineSITL]:
-    pu, pg = free_ports(2)
+    pu, pg = free_udp_ports(2)
     sitl = MineSITL(layout, seed, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=0, lockstep=True,
                     signing_key=key, episodes=episodes, stage=stage, quiet=True)
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{pu}", f"udpin:127.0.0.1:{pg}" if stage == 2 else None, key,
@@ -111,7 +102,7 @@ def test_tlog_reads_back_with_pymavlink(exported_policy, tmp_path) -> None:
 
 def test_failsafe_holds_the_uav_when_setpoints_stop(exported_policy) -> None:
     """Setpoints stop mid-flight: the UAV holds position and altitude, the UGV stops."""
-    pu, pg = free_ports(2)
+    pu, pg = free_udp_ports(2)
     sitl = MineSITL("original", 0, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=20, quiet=True,
                     episodes=1)
     bridge = FlightBridge(exported_policy, f"udpin:127.0.0.1:{pu}", f"udpin:127.0.0.1:{pg}", log=lambda s: None)
@@ -159,7 +150,7 @@ def _wait_line(p: subprocess.Popen, needle: str, timeout: float) -> list[str]:
 
 
 def test_killing_the_bridge_leaves_a_holding_vehicle(exported_policy) -> None:
-    pu, pg = free_ports(2)
+    pu, pg = free_udp_ports(2)
     sitl = _spawn(["deploy.sitl", "--uav", f"udpout:127.0.0.1:{pu}", "--ugv", f"udpout:127.0.0.1:{pg}", "--speed", "5"])
     fly_p = _spawn(["deploy.fly", "--policy", str(exported_policy), "--uav", f"udpin:127.0.0.1:{pu}",
                     "--ugv", f"udpin:127.0.0.1:{pg}"])
@@ -177,7 +168,7 @@ def test_killing_the_bridge_leaves_a_holding_vehicle(exported_policy) -> None:
 
 
 def test_killing_the_vehicle_makes_the_bridge_exit_nonzero(exported_policy) -> None:
-    pu, pg = free_ports(2)
+    pu, pg = free_udp_ports(2)
     sitl = _spawn(["deploy.sitl", "--uav", f"udpout:127.0.0.1:{pu}", "--ugv", f"udpout:127.0.0.1:{pg}", "--speed", "5"])
     fly_p = _spawn(["deploy.fly", "--policy", str(exported_policy), "--uav", f"udpin:127.0.0.1:{pu}",
                     "--ugv", f"udpin:127.0.0.1:{pg}", "--lost-s", "1.5"])

@@ -7,7 +7,6 @@ with its own DO_SET_MODE, exactly as it does against PX4 SITL.
 from __future__ import annotations
 
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +19,8 @@ from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action, ActionError  # noqa: E402
 from mavsdk.plugins.offboard import AttitudeRate, Offboard  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
+
+from deploy.link import free_udp_ports  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,17 +35,9 @@ def wait_for(pred, timeout_s: float, what: str):
     pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.fixture
 def system():
-    port, ugv_port = free_port(), free_port()
+    port, ugv_port = free_udp_ports(2)
     sitl = subprocess.Popen([sys.executable, "-m", "deploy.sitl", "--stage", "1", "--speed", "1",
                              "--uav", f"udpout:127.0.0.1:{port}", "--ugv", f"udpout:127.0.0.1:{ugv_port}"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
