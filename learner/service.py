@@ -193,8 +193,7 @@ class LearnerService:
                         alive = len(self.alive)
                     self.progress.update(m, alive=alive)
         finally:
-            self._stop.set()
-            self.core.save_checkpoint()
+            self._stop.set()  # the subscriber callbacks stop queueing
             try:
                 for s in locals().get("subs", []):
                     s.undeclare()
@@ -202,10 +201,31 @@ class LearnerService:
                     qable.undeclare()
             except Exception:  # pragma: no cover - best effort on shutdown
                 pass
+            self._drain()
+            self.core.save_checkpoint()
             session.close()
             signal.signal(signal.SIGINT, old[0])
             signal.signal(signal.SIGTERM, old[1])
             self.progress.close()
+
+    def _drain(self) -> None:
+        """Segments already received but still queued go into the buffers (and so into the
+        final checkpoint, which saves them) instead of being lost with the process."""
+        n = samples = 0
+        before = dict(self.core.ingest)
+        while True:
+            try:
+                key, data = self.q.get_nowait()
+            except queue.Empty:
+                break
+            self._handle(key, data)
+            n += 1
+        if n:
+            samples = self.core.ingest["samples"] - before["samples"]
+            log.info("stopping: %d queued segments handled, %d samples buffered into the final checkpoint "
+                     "(%d stale, %d of another stage dropped)", n, samples,
+                     self.core.ingest["dropped_stale"] - before["dropped_stale"],
+                     self.core.ingest["dropped_stage"] - before["dropped_stage"])
 
     def _extra_metrics(self) -> dict[str, Any]:
         with self._lock:

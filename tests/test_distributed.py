@@ -319,10 +319,13 @@ def poison(data, fn):
     o = msgpack.unpackb(data, raw=False); fn(o); return msgpack.packb(o, use_bin_type=True)
 def transpose(o):
     a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]; a["shape"] = a["shape"][::-1]
+# built before anything is served, so every answer goes out at once (an actor's query waits 2 s)
+W1_BAD, W1, W3 = poison(weights(1), transpose), weights(1), weights(3)
+W2_BAD = poison(weights(2), lambda o: o["agents"]["uav"]["net"].pop("log_std"))
 queries = []
 def on_query(q):
     queries.append(1)
-    q.reply("minesar/t/weights", poison(weights(1), transpose) if len(queries) == 1 else weights(1))
+    q.reply("minesar/t/weights", W1_BAD if len(queries) == 1 else W1)
 status = []
 s = open_session(ZenohConfig(listen=[{ep!r}]))
 s.declare_queryable("minesar/t/weights", on_query)
@@ -332,10 +335,14 @@ pub = declare_publisher(s, "minesar/t/weights")
 t0 = time.monotonic()
 while not status and time.monotonic() - t0 < 40:
     time.sleep(0.2)
-pub.put(poison(weights(2), lambda o: o["agents"]["uav"]["net"].pop("log_std")))   # from the publisher
-time.sleep(1.0)
-pub.put(weights(3))
-while time.monotonic() - t0 < 40 and not (status and status[-1].policy_version == 3):
+pub.put(W2_BAD)   # from the publisher
+# the actor keeps only the newest message received: wait until it has dropped this one
+t1 = time.monotonic()
+while time.monotonic() - t1 < 30 and not (status and status[-1].extra.get("bad_weights") == 2):
+    time.sleep(0.2)
+pub.put(W3)
+t2 = time.monotonic()
+while time.monotonic() - t2 < 30 and not (status and status[-1].policy_version == 3):
     time.sleep(0.2)
 last = status[-1]
 print("RESULT", len(queries), last.policy_version, last.extra.get("bad_weights"), flush=True)
@@ -356,7 +363,7 @@ def test_poisoned_weights_from_queryable_and_publisher_are_dropped(tmp_path):
                               "--envs-per-actor", "1", "--horizon", "16", "--actor-prefix", "p", "--no-restart",
                               "--status-every", "0.5"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     try:
-        out, _ = learner.communicate(timeout=100)
+        out, _ = learner.communicate(timeout=130)
     finally:
         actor.send_signal(signal.SIGTERM)
         actor.wait(timeout=20)
