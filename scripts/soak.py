@@ -254,7 +254,11 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
     accounted = accepted + dropped + buffered
     restarts = sum(e["kind"] == "restart" for e in events)
     kills = [e for e in events if e["kind"] == "kill"]
-    horizon_bound = (len(kills) + restarts) * args.envs_per_actor * 2 * 64 * 2
+    # in flight, a heuristic bound: a SIGKILLed actor may have counted (in its last status) up to one
+    # collect (envs x horizon 64 x 2 agents) that never left its process; at the learner's restart
+    # each actor may have two collects in transit
+    per_collect = args.envs_per_actor * 64 * 2
+    horizon_bound = len(kills) * per_collect + restarts * args.actors * 2 * per_collect
     out.append(f"     samples: actors reported {published:.0f} published (last status of each incarnation); "
                f"learner accounted {accounted} (accepted {accepted}, dropped as stale {stale}, "
                f"as another stage's {wrong_stage}, "
