@@ -650,3 +650,484 @@ def test_segment_length_edges():
     assert reason(encode_segment, RUN, "a", seg) == "type"
     assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(episodes={"a": 1}))) == "type"
     assert decode_segment(traj_bytes(t=3))[1].episodes[0].length == 3
+
+
+# ---------------------------------------------------------------- exact reason + detail of every refusal
+# Each case: (thunk, reason, detail). The detail is compared in full, so a refusal names the field,
+# the value it got and the bound or value it wanted (and a mutant that changes the wording, the
+# field name or a bound is caught).
+I64 = "0..9223372036854775807"
+SIG = "-9223372036854775808..9223372036854775807"
+
+
+def wire_error(fn, *a, **kw) -> WireError:
+    with pytest.raises(WireError) as ei:
+        fn(*a, **kw)
+    assert ei.value.reason in REASONS
+    return ei.value
+
+
+def weights_bytes(**kw) -> bytes:
+    return encode_weights(RUN, 3, 2, make_agents(), **kw)
+
+
+def mut_w(fn, agent: str = "uav"):
+    """weights bytes with fn applied to one agent's map"""
+    return mutate(weights_bytes(), lambda o: fn(o["agents"][agent]))
+
+
+def _set(d, path, value):
+    for k in path[:-1]:
+        d = d[k]
+    d[path[-1]] = value
+    return d
+
+
+def _del(d, path):
+    for k in path[:-1]:
+        d = d[k]
+    del d[path[-1]]
+
+
+def seg_with(**kw) -> Segment:
+    seg = make_segment(t=kw.pop("t", 6))
+    for k, v in kw.items():
+        setattr(seg, k, v)
+    return seg
+
+
+def ep(**kw) -> EpisodeStat:
+    base = dict(agent="uav", ret=1.0, length=3, arrived=True, collided=False, timeout=False, success=True)
+    base.update(kw)
+    return EpisodeStat(**base)
+
+
+def status_kw(**kw) -> dict:
+    args = dict(env_steps=1, episodes=1, sps=1.0, policy_version=1, time=1.0)
+    args.update(kw)
+    return args
+
+
+def w_plain(**kw) -> dict:
+    w = make_agents()["uav"]
+    plain = {"net": dict(w.net), "net_kwargs": dict(w.net_kwargs),
+             "obs_norm": {"mean": w.obs_norm.mean, "var": w.obs_norm.var, "count": 5.0}}
+    plain.update(kw)
+    return plain
+
+
+def _norm(**kw) -> ObsNorm:
+    d = OBS_DIM["uav"]
+    base = dict(mean=np.zeros(d), var=np.ones(d), count=1.0)
+    base.update(kw)
+    return ObsNorm(**base)
+
+
+def _net(**kw) -> dict:
+    net = dict(make_agents()["uav"].net)
+    net.update(kw)
+    return net
+
+
+KW = net_kwargs_for("uav")
+LONG_KEYS = {("k" * 50) + str(i): 1 for i in range(6)}        # 6 unknown keys with reprs over 40 chars
+LONG_REPRS = str(["'" + "k" * 39] * 5)                          # what the detail lists: 5, cut to 40
+NL = len(weights_bytes())
+
+EXACT = [
+    # _unpack: payload, size, msgpack, top level, schema version, kind, key sets
+    ("payload_type", lambda: decode_status("abc"), "type", "payload is str, want bytes (ZBytes: call .to_bytes())"),
+    ("too_large_decode", lambda: decode_status(status_bytes(), max_bytes=len(status_bytes()) - 1),
+     "too_large", f"status: {len(status_bytes())} bytes > {len(status_bytes()) - 1}"),
+    ("msgpack_trailing", lambda: decode_status(status_bytes() + b"\x00"), "msgpack",
+     "status: ExtraData: unpack(b) received extra data."),
+    ("msgpack_int_key", lambda: decode_status(msgpack.packb({1: 1})), "msgpack",
+     "status: ValueError: int is not allowed for map key when strict_map_key=True"),
+    ("msgpack_ext0", lambda: decode_status(b"\xc7\x00\x05"), "msgpack",
+     "status: ValueError: msgpack ext types are not allowed"),
+    ("msgpack_ext1", lambda: decode_status(b"\xd4\x05\x00"), "msgpack",
+     "status: ValueError: 2 exceeds max_ext_len(0)"),
+    ("msgpack_str_len", lambda: decode_status(msgpack.packb({"v": "s" * 4097})), "msgpack",
+     "status: ValueError: 4097 exceeds max_str_len(4096)"),
+    ("msgpack_array_len_max_t", lambda: decode_segment(
+        mutate(traj_bytes(), lambda o: o.update(episodes=[0] * 1025)), max_t=10), "msgpack",
+     "traj: ValueError: 1025 exceeds max_array_len(1024)"),
+    ("msgpack_array_len_default", lambda: decode_segment(
+        mutate(traj_bytes(), lambda o: o.update(episodes=[0] * (M.MAX_T + 1)))), "msgpack",
+     f"traj: ValueError: {M.MAX_T + 1} exceeds max_array_len({M.MAX_T})"),
+    ("msgpack_map_len", lambda: decode_status(
+        mutate(status_bytes(), lambda o: o.update(extra={f"k{i:04}": 1 for i in range(4113)}))), "msgpack",
+     "status: ValueError: 4113 exceeds max_map_len(4112)"),
+    ("msgpack_map_len_at_limit", lambda: decode_status(
+        mutate(status_bytes(), lambda o: o.update(extra={f"k{i:04}": 1 for i in range(4112)}))), "too_large",
+     "status.extra: 4112 entries > 64"),
+    ("top_level_list", lambda: decode_status(msgpack.packb([1])), "type", "status: top level is list, want map"),
+    ("schema_version_long", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(v="9" * 30))),
+     "schema_version", "status: schema version 99999999999999999999, want 1"),
+    ("schema_version_missing", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.pop("v"))),
+     "schema_version", "weights: schema version None, want 1"),
+    ("kind_long", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(kind="y" * 30))),
+     "kind", "kind 'yyyyyyyyyyyyyyyyyyyy', want 'status'"),
+    ("missing_key", lambda: decode_status(mutate(status_bytes(), lambda o: o.pop("sps"))),
+     "missing_key", "status: missing ['sps']"),
+    ("unknown_key", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(LONG_KEYS))),
+     "unknown_key", f"status: unknown {LONG_REPRS}"),
+    ("keys_not_map", lambda: decode_weights(mutate(weights_bytes(), lambda o: o["agents"].update(uav=[1]))),
+     "type", "weights[uav]: expected map, got list"),
+    # status, decode side
+    ("st_run_id", lambda: decode_status(status_bytes(), "run-2"), "run_id", "message for run 'run-1', this is 'run-2'"),
+    ("st_actor_id", lambda: decode_status(status_bytes(), actor_id="actor-1"), "actor_id",
+     "message from 'actor-0' on the key of 'actor-1'"),
+    ("st_env_steps_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(env_steps="x"))),
+     "type", "env_steps: str, want int"),
+    ("st_env_steps_neg", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(env_steps=-1))),
+     "value", f"env_steps: -1 outside {I64}"),
+    ("st_episodes_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(episodes=1.5))),
+     "type", "episodes: float, want int"),
+    ("st_sps_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(sps="x"))),
+     "type", "sps: str, want number"),
+    ("st_sps_neg", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(sps=-0.5))),
+     "value", "sps: -0.5 < 0.0"),
+    ("st_sps_nan", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(sps=math.nan))),
+     "nonfinite", "sps: nan"),
+    ("st_pv_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(policy_version=None))),
+     "type", "policy_version: NoneType, want int"),
+    ("st_time_neg", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(time=-0.5))),
+     "value", "time: -0.5 < 0.0"),
+    ("st_time_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(time="x"))),
+     "type", "time: str, want number"),
+    ("st_extra_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(extra=[1]))),
+     "type", "status.extra: not a map"),
+    ("st_extra_value_type", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(extra={"e" * 50: "x"}))),
+     "type", f"status.extra.{'e' * 40}: str, want number"),
+    ("st_extra_int_range", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(extra={"e" * 50: 2**63}))),
+     "value", f"status.extra.{'e' * 40}: {2**63} outside {SIG}"),
+    # status, encode side
+    ("se_env_steps", lambda: encode_status(RUN, "a", **status_kw(env_steps="x")), "type", "env_steps: str, want int"),
+    ("se_episodes", lambda: encode_status(RUN, "a", **status_kw(episodes=-1)), "value", f"episodes: -1 outside {I64}"),
+    ("se_sps_type", lambda: encode_status(RUN, "a", **status_kw(sps="x")), "type", "sps: str, want number"),
+    ("se_sps_neg", lambda: encode_status(RUN, "a", **status_kw(sps=-1)), "value", "sps: -1.0 < 0.0"),
+    ("se_pv", lambda: encode_status(RUN, "a", **status_kw(policy_version=-1)), "value",
+     f"policy_version: -1 outside {I64}"),
+    ("se_time_neg", lambda: encode_status(RUN, "a", **status_kw(time=-1)), "value", "time: -1.0 < 0.0"),
+    ("se_time_type", lambda: encode_status(RUN, "a", **status_kw(time="x")), "type", "time: str, want number"),
+    ("se_extra_too_many", lambda: encode_status(RUN, "a", **status_kw(extra={f"k{i}": i for i in range(65)})),
+     "too_large", "status.extra: 65 entries > 64"),
+    ("se_extra_name_type", lambda: encode_status(RUN, "a", **status_kw(extra={1: 1})), "type",
+     "status.extra: name is int, want str"),
+    ("se_extra_name_empty", lambda: encode_status(RUN, "a", **status_kw(extra={"": 1})), "value",
+     "status.extra: name length 0 outside 1..256"),
+    ("se_extra_name_long", lambda: encode_status(RUN, "a", **status_kw(extra={"n" * 257: 1})), "value",
+     "status.extra: name length 257 outside 1..256"),
+    ("se_extra_nan", lambda: encode_status(RUN, "a", **status_kw(extra={"e" * 50: math.inf})), "nonfinite",
+     f"status.extra.{'e' * 40}: inf"),
+    ("se_extra_int_low", lambda: encode_status(RUN, "a", **status_kw(extra={"k": -(2**63) - 1})), "value",
+     f"status.extra.k: {-(2**63) - 1} outside {SIG}"),
+    ("se_extra_np_int_high", lambda: encode_status(RUN, "a", **status_kw(extra={"k": np.uint64(2**63)})), "value",
+     f"status.extra.k: {2**63} outside {SIG}"),
+    ("se_too_large", lambda: encode_status(RUN, "a", **status_kw(), max_bytes=10), "too_large",
+     f"status: encoded {len(encode_status(RUN, 'a', **status_kw()))} bytes > 10"),
+    # stage (shared by traj and weights)
+    ("stage_0", lambda: encode_weights(RUN, 1, 0, make_agents()), "value", "stage 0 not in (1, 2)"),
+    ("stage_3", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.update(stage=3))), "value",
+     "stage 3 not in (1, 2)"),
+    ("stage_neg", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.update(stage=-1))), "value",
+     f"stage: -1 outside {I64}"),
+    ("stage_type", lambda: encode_segment(RUN, "a", seg_with(stage="1")), "type", "stage: str, want int"),
+    # traj
+    ("tr_agent_key", lambda: decode_segment(traj_bytes(), agent="ugv"), "unknown_agent",
+     "message for agent 'uav' on the key of 'ugv'"),
+    ("tr_pv_type", lambda: decode_segment(mutate(traj_bytes(), lambda o: o.update(policy_version=1.0))), "type",
+     "policy_version: float, want int"),
+    ("tr_pv_encode", lambda: encode_segment(RUN, "a", seg_with(policy_version=-1)), "value",
+     f"policy_version: -1 outside {I64}"),
+    ("tr_arrays_type", lambda: decode_segment(mutate(traj_bytes(), lambda o: o.update(arrays=[1]))), "type",
+     "traj.arrays: expected map, got list"),
+    ("tr_arrays_missing", lambda: decode_segment(mutate(traj_bytes(), lambda o: _del(o, ["arrays", "logp"]))),
+     "missing_key", "traj.arrays: missing ['logp']"),
+    ("tr_arrays_unknown", lambda: decode_segment(mutate(traj_bytes(), lambda o: _set(o, ["arrays", "zz"], 1))),
+     "unknown_key", "traj.arrays: unknown [\"'zz'\"]"),
+    ("tr_array_what", lambda: decode_segment(mutate(traj_bytes(), lambda o: _set(o, ["arrays", "logp", "dtype"], "c8"))),
+     "dtype", "traj.logp: dtype 'c8' not allowed"),
+    ("tr_array_max_bytes", lambda: decode_segment(
+        mutate(traj_bytes(), lambda o: _set(o, ["arrays", "obs", "shape"], [100000, 34])), max_bytes=100000),
+     "too_large", "traj.obs: shape [100000, 34] above 100000 bytes"),
+    ("tr_array_default_limit", lambda: decode_segment(
+        mutate(traj_bytes(), lambda o: _set(o, ["arrays", "obs", "shape"], [10**6, 34]))),
+     "too_large", f"traj.obs: shape [1000000, 34] above {16 * 1024 * 1024} bytes"),
+    ("tr_obs_not_array", lambda: encode_segment(RUN, "a", seg_with(obs=[[0.0] * 34] * 6)), "type",
+     "traj[uav].obs: not an array"),
+    ("tr_obs_1d", lambda: encode_segment(RUN, "a", seg_with(obs=np.zeros(6, np.float32))), "shape",
+     "traj[uav].obs: shape (6,), want (T, 34)"),
+    ("tr_length", lambda: encode_segment(RUN, "a", make_segment(t=6), max_t=5), "length",
+     "traj[uav]: T=6 outside 1..5"),
+    ("tr_check_arrays", lambda: encode_segment(RUN, "a", seg_with(logp=np.zeros(6))), "dtype",
+     "traj[uav].logp: dtype float64, want float32"),
+    ("tr_episodes_type", lambda: decode_segment(mutate(traj_bytes(), lambda o: o.update(episodes={}))), "type",
+     "traj.episodes: not a list"),
+    ("tr_episodes_many_decode", lambda: decode_segment(
+        mutate(traj_bytes(t=2), lambda o: o.update(episodes=o["episodes"] * 3))), "too_large",
+     "traj: 3 episodes in 2 steps"),
+    ("tr_episodes_many_encode", lambda: encode_segment(RUN, "a", seg_with(t=2, episodes=[ep()] * 3)), "too_large",
+     "traj: 3 episodes in 2 steps"),
+    ("tr_episodes_1024_max_t", lambda: decode_segment(
+        mutate(traj_bytes(), lambda o: o.update(episodes=[0] * 1024)), max_t=10), "too_large",
+     "traj: 1024 episodes in 6 steps"),
+    ("tr_ep_keys", lambda: decode_segment(mutate(traj_bytes(), lambda o: o["episodes"][0].pop("success"))),
+     "missing_key", "traj.episodes[0]: missing ['success']"),
+    ("tr_ep_agent", lambda: encode_segment(RUN, "a", seg_with(episodes=[ep(), ep(agent="cat")])),
+     "unknown_agent", "unknown agent 'cat'"),
+    *[(f"tr_ep_{f}_decode", (lambda f=f, v=v: decode_segment(mutate(
+        traj_bytes(t=3), lambda o: o.update(episodes=[o["episodes"][0], dict(o["episodes"][0], **{f: v})])))),
+       "type", f"traj.episodes[1].{f}: {tn}")
+      for f, v, tn in [("ret", "x", "str, want number"), ("length", 1.0, "float, want int"),
+                       ("arrived", 1, "int, want bool"), ("collided", None, "NoneType, want bool"),
+                       ("timeout", "t", "str, want bool"), ("success", 0, "int, want bool")]],
+    ("tr_ep_ret_encode", lambda: encode_segment(RUN, "a", seg_with(episodes=[ep(), ep(ret=math.nan)])),
+     "nonfinite", "traj.episodes[1].ret: nan"),
+    ("tr_ep_length_encode", lambda: encode_segment(RUN, "a", seg_with(episodes=[ep(), ep(length=-2)])),
+     "value", f"traj.episodes[1].length: -2 outside {I64}"),
+    # weights, message level
+    ("w_run_id", lambda: decode_weights(weights_bytes(), "run-2"), "run_id", "message for run 'run-1', this is 'run-2'"),
+    ("w_too_large_decode", lambda: decode_weights(weights_bytes(), max_bytes=NL - 1), "too_large",
+     f"weights: {NL} bytes > {NL - 1}"),
+    ("w_too_large_encode", lambda: weights_bytes(max_bytes=NL - 1), "too_large",
+     f"weights: encoded {NL} bytes > {NL - 1}"),
+    ("w_version_type", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.update(version="1"))), "type",
+     "version: str, want int"),
+    ("w_version_encode", lambda: encode_weights(RUN, -1, 1, make_agents()), "value", f"version: -1 outside {I64}"),
+    ("w_agents_type", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.update(agents=[1]))), "type",
+     "weights.agents: not a map"),
+    ("w_agents_empty", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.update(agents={}))), "value",
+     "weights: no agents"),
+    ("w_agents_empty_encode", lambda: encode_weights(RUN, 1, 1, {}), "value", "weights: no agents"),
+    ("w_agents_not_map_encode", lambda: encode_weights(RUN, 1, 1, [1]), "value", "weights: no agents"),
+    ("w_agent_name", lambda: decode_weights(mutate(weights_bytes(), lambda o: o["agents"].update(cat={}))),
+     "unknown_agent", "unknown agent 'cat'"),
+    ("w_agent_keys", lambda: decode_weights(mut_w(lambda a: a.pop("obs_norm"))), "missing_key",
+     "weights[uav]: missing ['obs_norm']"),
+    # weights, one agent, decode side
+    ("wd_net_type", lambda: decode_weights(mut_w(lambda a: a.update(net=[1]))), "type", "weights[uav].net: not a map"),
+    ("wd_net_name_empty", lambda: decode_weights(mut_w(lambda a: a["net"].update({"": 1}))), "value",
+     "weights[uav].net: name length 0 outside 1..256"),
+    ("wd_net_name_long", lambda: decode_weights(mut_w(lambda a: a["net"].update({"n" * 257: 1}))), "value",
+     "weights[uav].net: name length 257 outside 1..256"),
+    ("wd_net_array_what", lambda: decode_weights(mut_w(lambda a: a["net"].update({"n" * 50: {"dtype": "c8"}}))),
+     "missing_key", f"weights[uav].net[{'n' * 40}]: missing ['data', 'shape']"),
+    ("wd_net_array_dtype", lambda: decode_weights(mut_w(lambda a: _set(a, ["net", "value_head.bias", "dtype"], "c8"))),
+     "dtype", "weights[uav].net[value_head.bias]: dtype 'c8' not allowed"),
+    ("wd_net_array_limit", lambda: decode_weights(
+        mut_w(lambda a: _set(a, ["net", "value_head.bias", "shape"], [10**5])), max_bytes=NL + 1000),
+     "too_large", f"weights[uav].net[value_head.bias]: shape [100000] above {NL + 1000} bytes"),
+    ("wd_net_array_default_limit", lambda: decode_weights(
+        mut_w(lambda a: _set(a, ["net", "value_head.bias", "shape"], [10**8]))),
+     "too_large", f"weights[uav].net[value_head.bias]: shape [100000000] above {64 * 1024 * 1024} bytes"),
+    ("wd_kwargs_type", lambda: decode_weights(mut_w(lambda a: a.update(net_kwargs=[1]))), "type",
+     "weights[uav].net_kwargs: not a map"),
+    ("wd_kwargs_nan", lambda: decode_weights(mut_w(lambda a: _set(a, ["net_kwargs", "norm_clip"], math.nan))),
+     "nonfinite", "weights[uav].net_kwargs.norm_clip: nan"),
+    ("wd_kwargs_arch", lambda: decode_weights(mut_w(lambda a: _set(a, ["net_kwargs", "obs_dim"], 33))),
+     "architecture", "weights[uav].net_kwargs.obs_dim: 33, agent 'uav' has 34"),
+    ("wd_norm_type", lambda: decode_weights(mut_w(lambda a: a.update(obs_norm=[1]))), "type",
+     "weights[uav].obs_norm: expected map, got list"),
+    ("wd_norm_keys", lambda: decode_weights(mut_w(lambda a: a["obs_norm"].pop("count"))), "missing_key",
+     "weights[uav].obs_norm: missing ['count']"),
+    ("wd_norm_mean_what", lambda: decode_weights(mut_w(lambda a: _set(a, ["obs_norm", "mean", "dtype"], "c8"))),
+     "dtype", "weights[uav].obs_norm.mean: dtype 'c8' not allowed"),
+    ("wd_norm_var_what", lambda: decode_weights(mut_w(lambda a: _set(a, ["obs_norm", "var", "dtype"], "c8"))),
+     "dtype", "weights[uav].obs_norm.var: dtype 'c8' not allowed"),
+    ("wd_norm_mean_limit", lambda: decode_weights(
+        mut_w(lambda a: _set(a, ["obs_norm", "mean", "shape"], [10**5])), max_bytes=NL + 1000),
+     "too_large", f"weights[uav].obs_norm.mean: shape [100000] above {NL + 1000} bytes"),
+    ("wd_norm_var_limit", lambda: decode_weights(
+        mut_w(lambda a: _set(a, ["obs_norm", "var", "shape"], [10**5])), max_bytes=NL + 1000),
+     "too_large", f"weights[uav].obs_norm.var: shape [100000] above {NL + 1000} bytes"),
+    ("wd_norm_count_neg", lambda: decode_weights(mut_w(lambda a: _set(a, ["obs_norm", "count"], -1))), "value",
+     "weights[uav].obs_norm.count: -1.0 < 0.0"),
+    ("wd_norm_count_type", lambda: decode_weights(mut_w(lambda a: _set(a, ["obs_norm", "count"], "1"))), "type",
+     "weights[uav].obs_norm.count: str, want number"),
+    ("wd_tensor_shape", lambda: decode_weights(mut_w(lambda a: _set(a, ["net", "value_head.bias"],
+                                                                    encode_array(np.zeros(3, np.float32))))),
+     "shape", "weights[uav].net[value_head.bias]: shape (3,), the declared network has (2,)"),
+    ("wd_tensor_nan", lambda: decode_weights(mut_w(lambda a: _set(a, ["net", "value_head.bias"],
+                                                                  encode_array(np.array([0, np.nan], np.float32))))),
+     "nonfinite", "weights[uav].net[value_head.bias]: non-finite values"),
+    # weights, one agent, encode side (maps and AgentWeights)
+    ("we_agent_type", lambda: encode_weights(RUN, 1, 1, {"uav": 5}), "type",
+     "weights[uav]: int, want AgentWeights or map"),
+    ("we_agent_keys", lambda: encode_weights(RUN, 1, 1, {"uav": {"net": {}, "net_kwargs": {}}}), "missing_key",
+     "weights[uav]: missing ['obs_norm']"),
+    ("we_norm_keys", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(obs_norm={"mean": 0, "var": 0})}),
+     "missing_key", "weights[uav].obs_norm: missing ['count']"),
+    ("we_norm_type", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(obs_norm=7)}), "type",
+     "weights[uav].obs_norm: int"),
+    ("we_net_type", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net=[1])}), "type",
+     "weights[uav].net: not a map"),
+    ("we_kwargs_type", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=[1])}), "type",
+     "weights[uav].net_kwargs: not a map"),
+    ("we_net_name_type", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net=_net(**{}) | {1: np.zeros(1)})}),
+     "type", "weights[uav].net: name is int, want str"),
+    ("we_too_many_tensors", lambda: encode_weights(
+        RUN, 1, 1, {"uav": w_plain(net={f"t{i}": np.zeros(1, np.float32) for i in range(4097)})}),
+     "too_large", "weights[uav].net: 4097 tensors > 4096"),
+    ("we_mean_dtype", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(
+        obs_norm={"mean": [0] * 34, "var": [1.0] * 34, "count": 1})}),
+     "dtype", "weights[uav].obs_norm.mean: dtype int64, want float32/float64"),
+    ("we_kwargs_depth", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, norm_clip=[[[[[[[[1]]]]]]]]))}),
+     "too_large", "weights[uav].net_kwargs.norm_clip[0][0][0][0][0][0][0][0]: nested deeper than 8"),
+    ("we_kwargs_int_range", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, norm_clip=2**63))}),
+     "value", "weights[uav].net_kwargs.norm_clip: int out of range"),
+    ("we_kwargs_list_nan", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, x=[1.0, math.inf]))}),
+     "nonfinite", "weights[uav].net_kwargs.x[1]: inf"),
+    ("we_kwargs_key_type", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, x={1: 2}))}),
+     "type", "weights[uav].net_kwargs.x: key int, want str"),
+    ("we_kwargs_long_key", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, **{"k" * 50: math.nan}))}),
+     "nonfinite", f"weights[uav].net_kwargs.{'k' * 40}: nan"),
+    ("we_kwargs_object", lambda: encode_weights(RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, x=object()))}),
+     "type", "weights[uav].net_kwargs.x: object is not json-able"),
+    ("wd_net_name_256", lambda: decode_weights(mut_w(lambda a: a["net"].update(
+        {"n" * 256: encode_array(np.zeros(1, np.float32))}))),
+     "unknown_tensor", f"weights[uav].net: not in the declared network {['n' * 40]}"),
+    # check_net_kwargs
+    ("nk_type", lambda: M.check_net_kwargs("uav", [1]), "type", "weights[uav].net_kwargs: not a map"),
+    ("nk_missing", lambda: M.check_net_kwargs("uav", {k: v for k, v in KW.items() if k != "layers"}),
+     "architecture", "weights[uav].net_kwargs: missing ['layers']"),
+    ("nk_unknown", lambda: M.check_net_kwargs("uav", dict(KW, **LONG_KEYS)), "architecture",
+     f"weights[uav].net_kwargs: unknown {LONG_REPRS}"),
+    ("nk_obs_dim", lambda: M.check_net_kwargs("ugv", dict(net_kwargs_for("ugv"), obs_dim=35)), "architecture",
+     "weights[ugv].net_kwargs.obs_dim: 35, agent 'ugv' has 34"),
+    ("nk_obs_dim_type", lambda: M.check_net_kwargs("uav", dict(KW, obs_dim="34")), "type",
+     "weights[uav].net_kwargs.obs_dim: str, want int"),
+    ("nk_action_kind", lambda: M.check_net_kwargs("uav", dict(KW, action_kind="d" * 30)), "architecture",
+     "weights[uav].net_kwargs.action_kind: 'dddddddddddddddddddd', agent 'uav' has 'continuous'"),
+    ("nk_action_dim", lambda: M.check_net_kwargs("uav", dict(KW, action_dim=5)), "architecture",
+     "weights[uav].net_kwargs.action_dim: 5, agent 'uav' has 4"),
+    ("nk_action_dim_type", lambda: M.check_net_kwargs("uav", dict(KW, action_dim=4.0)), "type",
+     "weights[uav].net_kwargs.action_dim: float, want int"),
+    ("nk_hidden_0", lambda: M.check_net_kwargs("uav", dict(KW, hidden=0)), "value",
+     "weights[uav].net_kwargs.hidden: 0 outside 1..8192"),
+    ("nk_hidden_big", lambda: M.check_net_kwargs("uav", dict(KW, hidden=8193)), "value",
+     "weights[uav].net_kwargs.hidden: 8193 outside 1..8192"),
+    ("nk_layers_0", lambda: M.check_net_kwargs("uav", dict(KW, layers=0)), "value",
+     "weights[uav].net_kwargs.layers: 0 outside 1..16"),
+    ("nk_layers_big", lambda: M.check_net_kwargs("uav", dict(KW, layers=17)), "value",
+     "weights[uav].net_kwargs.layers: 17 outside 1..16"),
+    ("nk_clip_type", lambda: M.check_net_kwargs("uav", dict(KW, norm_clip="5")), "type",
+     "weights[uav].net_kwargs.norm_clip: str, want number"),
+    ("nk_clip_0", lambda: M.check_net_kwargs("uav", dict(KW, norm_clip=0)), "value",
+     "weights[uav].net_kwargs.norm_clip: 0.0 <= 0"),
+    # check_net_tensors
+    ("nt_missing", lambda: M.check_net_tensors("uav", {}, KW), "missing_tensor",
+     "weights[uav].net: missing ['log_std', 'trunk.gate.weight', 'trunk.gate.bias', 'trunk.body.0.weight', "
+     "'trunk.body.0.bias']"),
+    ("nt_unknown", lambda: M.check_net_tensors("uav", _net(**{("x" * 50) + str(i): np.zeros(1) for i in range(6)}), KW),
+     "unknown_tensor", f"weights[uav].net: not in the declared network {['x' * 40] * 5}"),
+    ("nt_dtype", lambda: M.check_net_tensors("uav", _net(**{"value_head.bias": np.zeros(2)}), KW), "dtype",
+     "weights[uav].net[value_head.bias]: dtype float64, want float32"),
+    # _check_agent_weights: values that the encoder's np.asarray would otherwise convert
+    ("aw_not_array", lambda: M._check_agent_weights("uav", _net(**{"log_std": [0.0] * 4}), _norm(), KW), "type",
+     "weights[uav].net[log_std]: not an array"),
+    ("aw_name_type", lambda: M._check_agent_weights("uav", {5: np.zeros(1)}, _norm(), KW), "type",
+     "weights[uav].net: name is int, want str"),
+    ("aw_too_many", lambda: M._check_agent_weights("uav", {f"t{i}": np.zeros(1) for i in range(4097)}, _norm(), KW),
+     "too_large", "weights[uav].net: 4097 tensors > 4096"),
+    ("aw_4096_tensors", lambda: M._check_agent_weights("uav", {f"t{i}": np.zeros(1) for i in range(4096)}, _norm(), KW),
+     "missing_tensor", "weights[uav].net: missing ['log_std', 'trunk.gate.weight', 'trunk.gate.bias', "
+     "'trunk.body.0.weight', 'trunk.body.0.bias']"),
+    ("aw_mean_not_array", lambda: M._check_agent_weights("uav", _net(), _norm(mean=[0.0] * 34), KW), "type",
+     "weights[uav].obs_norm.mean: not an array"),
+    ("aw_var_not_array", lambda: M._check_agent_weights("uav", _net(), _norm(var=[1.0] * 34), KW), "type",
+     "weights[uav].obs_norm.var: not an array"),
+    ("aw_var_dtype", lambda: M._check_agent_weights("uav", _net(), _norm(var=np.ones(34, np.float16)), KW), "dtype",
+     "weights[uav].obs_norm.var: dtype float16, want float32/float64"),
+    ("aw_mean_shape", lambda: M._check_agent_weights("uav", _net(), _norm(mean=np.zeros(33)), KW), "shape",
+     "weights[uav].obs_norm.mean: shape (33,), want (34,)"),
+    ("aw_var_nan", lambda: M._check_agent_weights("uav", _net(), _norm(var=np.full(34, np.inf)), KW), "nonfinite",
+     "weights[uav].obs_norm.var: non-finite values"),
+    ("aw_var_negative", lambda: M._check_agent_weights("uav", _net(), _norm(var=np.full(34, -1e-9)), KW), "value",
+     "weights[uav].obs_norm.var: negative"),
+    ("aw_count", lambda: M._check_agent_weights("uav", _net(), _norm(count=-0.5), KW), "value",
+     "weights[uav].obs_norm.count: -0.5 < 0.0"),
+]
+
+
+@pytest.mark.parametrize("fn,want_reason,want_detail", [c[1:] for c in EXACT], ids=[c[0] for c in EXACT])
+def test_refusal_reason_and_detail(fn, want_reason, want_detail):
+    e = wire_error(fn)
+    assert (e.reason, e.detail) == (want_reason, want_detail)
+    assert str(e) == f"{want_reason}: {want_detail}"
+
+
+# ---------------------------------------------------------------- accepted edge values round-trip exactly
+def test_status_edges_round_trip_exactly():
+    big = 2**63 - 1
+    extra = {"n" * 256: -(2**63), "i": big, "np": np.int64(-3), "f": 0.25, "z": 0}
+    data = encode_status(RUN, "actor-0", env_steps=big, episodes=big, sps=0, policy_version=big, time=0.5,
+                         extra=extra)
+    assert len(encode_status(RUN, "actor-0", env_steps=big, episodes=big, sps=0, policy_version=big, time=0.5,
+                             extra=extra, max_bytes=len(data))) == len(data)       # exactly at the cap
+    msg = decode_status(data, RUN, actor_id="actor-0", max_bytes=len(data))
+    assert msg == M.StatusMessage(RUN, "actor-0", big, big, 0.0, big, 0.5,
+                                  {"n" * 256: -(2**63), "i": big, "np": -3, "f": 0.25, "z": 0})
+    assert {k: type(v) for k, v in msg.extra.items()} == {"n" * 256: int, "i": int, "np": int, "f": float, "z": int}
+    assert type(msg.sps) is float and type(msg.env_steps) is int
+    assert decode_status(mutate(data, lambda o: o.update(time=0, sps=0.0))).time == 0.0
+
+
+def test_segment_edges_round_trip_exactly():
+    eps = [ep(collided=True, timeout=True, arrived=False, success=False, length=0, ret=-0.0),
+           ep(arrived=np.True_, collided=np.False_, timeout=np.bool_(True), success=np.bool_(False),
+              length=np.int64(2**63 - 1), ret=np.float32(1.5))]
+    seg = seg_with(t=2, episodes=eps, policy_version=2**63 - 1, stage=1)      # exactly T episodes
+    aid, out = decode_segment(encode_segment(RUN, "actor-0", seg, max_t=2), RUN, actor_id="actor-0", agent="uav",
+                              max_t=2)
+    assert aid == "actor-0" and (out.policy_version, out.stage) == (2**63 - 1, 1)
+    assert out.episodes == [EpisodeStat("uav", -0.0, 0, False, True, True, False),
+                            EpisodeStat("uav", 1.5, 2**63 - 1, True, False, True, False)]
+    assert [[type(getattr(e, f)) for f in M._EPISODE_KEYS] for e in out.episodes] == \
+        [[str, float, int, bool, bool, bool, bool]] * 2
+
+
+class _ArrayLike:
+    """Not an ndarray, but converts to one (like a CPU torch tensor)."""
+
+    def __init__(self, a):
+        self.a = a
+
+    def __array__(self, dtype=None, copy=None):
+        return self.a
+
+
+def test_weights_edges_round_trip_exactly():
+    w = make_agents()["uav"]
+    kw = dict(KW, hidden=np.int64(16), layers=np.int64(2), norm_clip=0.5)
+    plain = {"net": {k: _ArrayLike(a) for k, a in w.net.items()}, "net_kwargs": dict(KW, norm_clip=0.5),
+             "obs_norm": {"mean": [0.5] * 34, "var": [0.0] * 34, "count": 0.5}}
+    data = encode_weights(RUN, 2**63 - 1, 2, {"uav": plain})
+    msg = decode_weights(data, RUN, max_bytes=len(data))
+    assert (msg.version, msg.stage, list(msg.agents)) == (2**63 - 1, 2, ["uav"])
+    got = msg.agents["uav"]
+    assert all(same(w.net[k], got.net[k]) for k in w.net) and set(got.net) == set(w.net)
+    assert same(got.obs_norm.mean, np.full(34, 0.5)) and same(got.obs_norm.var, np.zeros(34))
+    assert got.obs_norm.count == 0.5 and got.net_kwargs == dict(KW, norm_clip=0.5)
+    out = M.check_net_kwargs("uav", kw)
+    assert out == dict(KW, norm_clip=0.5) and type(out["hidden"]) is int and type(out["layers"]) is int
+    for hidden, layers in ((1, 1), (M.MAX_HIDDEN, 1), (1, M.MAX_LAYERS)):
+        assert M.check_net_kwargs("uav", dict(KW, hidden=hidden, layers=layers))["layers"] == layers
+    # nested json at the depth limit passes the json check (then the architecture check names the key)
+    e = wire_error(encode_weights, RUN, 1, 1, {"uav": w_plain(net_kwargs=dict(KW, x=[[[[[[[1]]]]]]]))})
+    assert (e.reason, e.detail) == ("architecture", "weights[uav].net_kwargs: unknown [\"'x'\"]")
+
+
+def test_net_layout_names_and_shapes_exactly():
+    assert M.net_layout("uav", dict(KW, hidden=16, layers=2)) == {
+        "log_std": (4,), "trunk.gate.weight": (34, 34), "trunk.gate.bias": (34,),
+        "trunk.body.0.weight": (16, 34), "trunk.body.0.bias": (16,),
+        "trunk.body.2.weight": (16, 16), "trunk.body.2.bias": (16,),
+        "policy_head.weight": (4, 16), "policy_head.bias": (4,),
+        "value_head.weight": (2, 16), "value_head.bias": (2,)}
+    assert M.net_layout("ugv", dict(net_kwargs_for("ugv"), hidden=8, layers=1)) == {
+        "trunk.gate.weight": (34, 34), "trunk.gate.bias": (34,),
+        "trunk.body.0.weight": (8, 34), "trunk.body.0.bias": (8,),
+        "policy_head.weight": (8, 8), "policy_head.bias": (8,),
+        "value_head.weight": (2, 8), "value_head.bias": (2,)}
