@@ -20,7 +20,7 @@ from __future__ import annotations
 import re
 import select
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -70,7 +70,6 @@ class VehicleSide:
     requested_mode: int | None = None  # the DO_SET_MODE awaiting its ACK
     setpoints_sent: int = 0
     stale_reported: bool = False
-    acks: dict[int, int] = field(default_factory=dict)
 
 
 class FlightBridge:
@@ -163,9 +162,8 @@ class FlightBridge:
             if not self.announced and side.armed and side.mode == px4.MODE_OFFBOARD:
                 self.running = True
         elif t == "COMMAND_ACK":
-            side.acks[m.command] = m.result
-            if m.command == px4.CMD_ARM_DISARM and m.result == px4.ACCEPTED:
-                side.armed = True if side.sending else side.armed
+            if m.command == px4.CMD_ARM_DISARM and m.result == px4.ACCEPTED and side.sending:
+                side.armed = True  # the bridge only ever asks to arm
             if m.command == px4.CMD_DO_SET_MODE:
                 if m.result == px4.ACCEPTED and side.requested_mode == px4.MODE_OFFBOARD and side.sending:
                     side.offboard_done = True
@@ -200,7 +198,7 @@ class FlightBridge:
             if self.running:
                 self.ugv_prev = self.ugv_sent
             uav_tick = self.uav_obs.tick_ms
-            if uav_tick is not None and uav_tick >= tick or "uav" not in self.sides:
+            if uav_tick is not None and uav_tick >= tick:
                 self._act_ugv(tick, t_recv)
             else:
                 self._ugv_pending = (tick, t_recv)
