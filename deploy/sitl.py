@@ -101,7 +101,7 @@ class VehicleTelemetry:
             vx, vy, vz = g.speed * math.cos(yaw), g.speed * math.sin(yaw), 0.0
         lat, lon = _latlon(px, py)
         hdg = int(round(math.degrees(yaw) % 360 * 100)) % 36000
-        out.append(e._writer.pack(M.MAVLink_global_position_int_message(
+        out.append(e.pack(M.MAVLink_global_position_int_message(
             t_ms, lat, lon, int((HOME_ALT_M - pz) * 1000), int(-pz * 1000), int(vx * 100), int(vy * 100),
             int(vz * 100), hdg)))
         out.append(e.local_position_ned(LocalPositionNED(px, py, pz, vx, vy, vz, t_ms)))

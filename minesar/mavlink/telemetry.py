@@ -367,6 +367,10 @@ class TelemetryEncoder:
         self._pos = _LocalPos(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._att = _AttQ(0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0])
 
+    def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
+        """Any other message from this vehicle, framed (and signed) like its telemetry."""
+        return self._writer.pack(msg)
+
     def local_position_ned(self, p: LocalPositionNED) -> bytes:
         """LOCAL_POSITION_NED (#32) from ``p`` (float32 on the wire)."""
         if not _finite(p.x, p.y, p.z, p.vx, p.vy, p.vz):
