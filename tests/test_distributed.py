@@ -113,8 +113,11 @@ def test_end_to_end_two_actors_and_stage_switch(tmp_path):
     try:
         sysm.start_learner()
         sysm.start_actors(2, "e2e")
-        m = sysm.wait(lambda m: len(m) >= 6 and m[-1]["stage"] == 2 and m[-1]["ugv_steps"] > 0, what="stage 2 updates")
-        # both actors' samples reached the learner
+        # stage 2 is reached and both actors' samples reach the learner (on a loaded machine one
+        # actor may start late, so this waits for both rather than checking one snapshot)
+        m = sysm.wait(lambda m: len(m) >= 6 and m[-1]["stage"] == 2 and m[-1]["ugv_steps"] > 0
+                      and {"e2e-0", "e2e-1"} <= sysm.seen_actors(m, alive_too=False),
+                      what="stage 2 updates with samples from both actors")
         assert {"e2e-0", "e2e-1"} <= sysm.seen_actors(m, alive_too=False)
         assert m[-1]["actors_alive"] == 2
         # versions advance and every actor follows them (from its status messages)
