@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--runs-dir", default="runs", help="parent folder of runs (default: %(default)s)")
     ap.add_argument("--resume", action="store_true", help="continue the run from runs/RUN_ID/checkpoints/latest.pt")
     ap.add_argument("--max-steps", type=int, default=None, help="stop after this many env steps (overrides the config)")
+    ap.add_argument("--stop-at-steps", type=int, default=None,
+                    help="stop after this many env steps; unlike --max-steps the schedules still decay over the "
+                         "config's max_steps (a budget that cuts the paper's run short)")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop after this much wall clock")
     ap.add_argument("--single-stage", action="store_true", help="train both agents from the start (the paper's baseline)")
     ap.add_argument("--stage1-only", action="store_true",
@@ -76,6 +79,10 @@ def load_run_config(args: argparse.Namespace):
         if args.max_steps < 1:
             raise ValueError(f"--max-steps: must be >= 1, got {args.max_steps}")
         cfg = dataclasses.replace(cfg, max_steps=args.max_steps)
+    if args.stop_at_steps is not None:
+        if args.stop_at_steps < 1:
+            raise ValueError(f"--stop-at-steps: must be >= 1, got {args.stop_at_steps}")
+        cfg = dataclasses.replace(cfg, stop_at_steps=args.stop_at_steps)
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
     if args.max_lag is not None:

@@ -27,6 +27,7 @@ from learner.checkpoint import CheckpointManager, make_checkpoint, restore_check
 from learner.config import TrainerConfig, save_config
 from learner.ppo import AgentTrainer
 from learner.stage import StageController
+from learner.memtrace import MemoryTrace
 from learner.tensorboard import TensorBoardLog
 from minesar.nn.policy import save_policy
 from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment
@@ -112,6 +113,7 @@ class LearnerCore:
         self.lags: list[int] = []
         self.per_actor: dict[str, int] = defaultdict(int)
         self._pending_uav_returns: list[float] = list(saved_buffers.get("pending_uav_returns", []))
+        self.memtrace = MemoryTrace.from_env()  # MINESAR_TRACEMALLOC=N: where memory goes, every N updates
 
     # Samples are counted (env_steps, Algorithm 1) when they arrive, so samples buffered for the
     # next update are saved with the checkpoint and come back on resume: none is counted and lost.
@@ -145,7 +147,8 @@ class LearnerCore:
         return AGENTS if self.stage == 2 else ("uav",)
 
     def done(self) -> bool:
-        return self.env_steps >= self.cfg.max_steps
+        stop = self.cfg.stop_at_steps or self.cfg.max_steps
+        return self.env_steps >= min(stop, self.cfg.max_steps)
 
     # ------------------------------------------------------------------ ingest
     def add_episodes(self, episodes: Iterable[EpisodeStat]) -> None:
@@ -156,7 +159,7 @@ class LearnerCore:
             self.counters["episodes"] += 1
             if e.agent == "uav":
                 uav_returns.append(e.ret)
-        if uav_returns:
+        if uav_returns and self.stage == 1:  # Algorithm 1 reads them in stage 1 only; kept after, they grow forever
             self._pending_uav_returns.extend(uav_returns)
 
     def add_segment(self, seg: Segment, actor_id: str = "local", nbytes: int = 0) -> bool:
@@ -244,6 +247,7 @@ class LearnerCore:
             f.write(json.dumps(_jsonable(m)) + "\n")
         self.tb.write(m, self.env_steps)  # a view of the same line; metrics.jsonl is the record
         self.save_checkpoint()
+        self.memtrace.tick(self.counters["updates"])
         return m
 
     # ------------------------------------------------------------------ weights & checkpoints
@@ -277,7 +281,7 @@ def run_provenance(config: TrainerConfig, env: Mapping[str, Any] | None) -> dict
         "stage": {"single_stage": s.single_stage, "promote": s.promote, "window": s.window,
                   "threshold": s.threshold, "count": s.count},
         "curiosity_enabled": {a: c.curiosity_enabled for a, c in config.agents.items()},
-        "seed": config.seed, "max_steps": config.max_steps, "max_policy_lag": config.max_policy_lag,
+        "seed": config.seed, "max_steps": config.max_steps, "stop_at_steps": config.stop_at_steps, "max_policy_lag": config.max_policy_lag,
         "argv": list(sys.argv), "versions": versions(),
     }
 

@@ -4,8 +4,14 @@ Subscribes to ``minesar/<run>/traj/**``, validates every message (`minesar.wire`
 and counts bad ones per reason and per sender, feeds good segments to `LearnerCore`
 through a bounded queue, publishes weights after each update and answers queries for
 the latest weights (so an actor that starts late begins at once). Membership comes from
-liveliness tokens ``minesar/<run>/alive/<actor>``; a trajectory from an actor that has no
-token is dropped as ``unknown_actor``.
+liveliness tokens ``minesar/<run>/alive/<actor>``. Membership is judged when a trajectory
+*arrives*, not when the learner gets to it: a segment that arrived while its actor was alive is
+trained on even if the actor has died since (it was in the ingest queue). Tokens and data travel
+separately, so a segment from an actor without a token is held, not dropped at once: for up to
+``unknown_actor_grace_s`` it waits for that actor's token (a restarted actor can publish before
+its token is seen; a liveliness flap under load loses the token for a second or two), and a
+segment arriving up to that long after the token went away is admitted too (in flight when its
+actor died). Only what is still unclaimed after the grace is dropped as ``unknown_actor``.
 
 Listening defaults to loopback. Listening on other interfaces is explicit
 (``--listen tcp/0.0.0.0:7447``); without ``--auth``/``--tls`` anyone who can reach the
@@ -17,6 +23,7 @@ import logging
 import os
 import queue
 import signal
+from collections import deque
 import threading
 import time
 from dataclasses import dataclass
@@ -59,6 +66,8 @@ class ServiceOptions:
     extra_listen: tuple[str, ...] = ()
     device: str = "cpu"            # where the updates run (cpu, cuda, cuda:N)
     tensorboard: bool = True       # TensorBoard events beside metrics.jsonl when the package is there
+    unknown_actor_grace_s: float = 10.0   # how long a segment without its actor's token is held
+    unknown_actor_max_held: int = 64      # segments held per unknown actor (oldest dropped beyond)
 
 
 class LearnerService:
@@ -72,6 +81,9 @@ class LearnerService:
         self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size)
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
+        self._left_at: dict[str, float] = {}                       # actor -> when its token went away
+        self._held: dict[str, deque[tuple[float, str, bytes]]] = {}  # actor -> segments awaiting its token
+        self._admitted: deque[tuple[str, bytes]] = deque()          # held segments whose token came
         self.status: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._latest: bytes = b""
@@ -83,12 +95,50 @@ class LearnerService:
     def _on_traj(self, sample) -> None:
         key = str(sample.key_expr)
         data = sample.payload.to_bytes()
+        try:
+            _, actor = parse_traj_key(key, self.run_id)
+        except (WireError, ValueError):
+            actor = None  # _handle counts the bad key
+        if actor is not None:
+            now = time.monotonic()
+            with self._lock:
+                left = self._left_at.get(actor)
+                if actor not in self.alive and (left is None or now - left > self.opts.unknown_actor_grace_s):
+                    self._hold(actor, key, data, now)
+                    return
+        self._enqueue(key, data)
+
+    def _enqueue(self, key: str, data: bytes) -> None:
         while not self._stop.is_set():
             try:
                 self.q.put((key, data), timeout=0.5)
                 return
             except queue.Full:
                 self.backpressure_waits += 1  # the learner is behind: hold the actor (BLOCK congestion)
+
+    def _hold(self, actor: str, key: str, data: bytes, now: float) -> None:
+        """Keep a segment of an actor without a token until its token comes (caller holds the lock)."""
+        held = self._held.setdefault(actor, deque())
+        held.append((now, key, data))
+        if len(held) > self.opts.unknown_actor_max_held:
+            held.popleft()
+            self.drops.drop("unknown_actor", sender=actor,
+                            detail=f"no liveliness token; more than {self.opts.unknown_actor_max_held} segments held")
+
+    def _expire_held(self) -> None:
+        """Drop what waited longer than the grace for a token that never came."""
+        now = time.monotonic()
+        expired: list[str] = []
+        with self._lock:
+            for actor, held in list(self._held.items()):
+                while held and now - held[0][0] > self.opts.unknown_actor_grace_s:
+                    held.popleft()
+                    expired.append(actor)
+                if not held:
+                    del self._held[actor]
+        for actor in expired:
+            self.drops.drop("unknown_actor", sender=actor,
+                            detail=f"no liveliness token within {self.opts.unknown_actor_grace_s:g} s")
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -99,11 +149,16 @@ class LearnerService:
         with self._lock:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self.alive.discard(actor)
+                self._left_at[actor] = time.monotonic()
                 log.info("actor %s left", actor)
             else:
                 self.alive.add(actor)
                 self.ever_alive.add(actor)
-                log.info("actor %s joined", actor)
+                self._left_at.pop(actor, None)
+                held = self._held.pop(actor, None)
+                if held:  # its segments came before its token: admit them, oldest first
+                    self._admitted.extend((key, data) for _, key, data in held)
+                log.info("actor %s joined%s", actor, f" ({len(held)} held segments admitted)" if held else "")
 
     def _on_stats(self, sample) -> None:
         from minesar.wire import decode_status
@@ -135,12 +190,7 @@ class LearnerService:
         except (WireError, ValueError) as e:
             self.drops.record(e if isinstance(e, WireError) else WireError("key", str(e)), sender=key[-64:])
             return
-        with self._lock:
-            known = actor in self.alive
-        if not known:
-            self.drops.drop("unknown_actor", sender=actor, detail="no liveliness token")
-            return
-        try:
+        try:  # membership was judged on arrival (_on_traj)
             _, seg = decode_segment(data, self.run_id, actor_id=actor, agent=agent)
         except WireError as e:
             self.drops.record(e, sender=actor)
@@ -177,10 +227,15 @@ class LearnerService:
                     log.warning("fault injection: published a weights message that does not fit the network")
                 if max_wall_s is not None and time.monotonic() - t0 > max_wall_s:
                     break
+                self._expire_held()
                 try:
-                    key, data = self.q.get(timeout=0.5)
-                except queue.Empty:
-                    continue
+                    with self._lock:
+                        key, data = self._admitted.popleft()
+                except IndexError:
+                    try:
+                        key, data = self.q.get(timeout=0.5)
+                    except queue.Empty:
+                        continue
                 stage_seen = self.core.stage
                 self._handle(key, data)
                 if self.core.stage != stage_seen:
@@ -213,11 +268,17 @@ class LearnerService:
         final checkpoint, which saves them) instead of being lost with the process."""
         n = samples = 0
         before = dict(self.core.ingest)
+        with self._lock:
+            pending = list(self._admitted)
+            self._admitted.clear()
         while True:
-            try:
-                key, data = self.q.get_nowait()
-            except queue.Empty:
-                break
+            if pending:
+                key, data = pending.pop(0)
+            else:
+                try:
+                    key, data = self.q.get_nowait()
+                except queue.Empty:
+                    break
             self._handle(key, data)
             n += 1
         if n:

@@ -87,8 +87,10 @@ def train_cmd(args: argparse.Namespace, method: str, world: str, seed: int, run_
     if m.kind == "sac":
         return [PY, str(HERE / "train_sac.py"), "--layout", world, "--seed", str(seed), "--max-minutes",
                 f"{minutes:.4g}", "--run-id", run_id, "--runs-dir", args.runs_dir, "--quiet", "--force"]
-    cmd = [PY, "-m", "learner", "--local", "--envs", str(args.envs), "--workers", str(args.train_workers),
+    cmd = [PY, "-m", "learner", "--local", "--envs", str(args.envs),
+           *(["--workers", str(args.train_workers)] if args.train_workers else []),
            "--config", args.config, "--layout", world, "--seed", str(seed), "--max-minutes", f"{minutes:.4g}",
+           *(["--stop-at-steps", str(args.steps)] if args.steps else []),
            "--run-id", run_id, "--runs-dir", args.runs_dir, "--quiet", "--no-tensorboard", *m.flags]
     return cmd + (["--resume"] if resume else [])
 
@@ -128,7 +130,8 @@ def do_train(args: argparse.Namespace, out: Path, method: str, world: str, seed:
         return False
     shutil.copyfile(run_dir / "metrics.jsonl", out / metrics_name(name))
     info = {"run": name, "run_id": run_id, "method": method, "label": m.label, "world": world, "seed": seed,
-            "budget_minutes": args.minutes, "command": [c.replace(f"{ROOT}/", "") for c in cmd], "runs_dir": args.runs_dir, "cpus": os.cpu_count(),
+            "budget_minutes": args.minutes, "budget_env_steps": args.steps if m.kind == "learner" else None,
+            "command": [c.replace(f"{ROOT}/", "") for c in cmd], "runs_dir": args.runs_dir, "cpus": os.cpu_count(),
             "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "this_invocation_wall_s": time.monotonic() - t0,
             **summarise(rows)}
     tmp = summary.with_suffix(".tmp")
@@ -138,13 +141,22 @@ def do_train(args: argparse.Namespace, out: Path, method: str, world: str, seed:
     return True
 
 
+def eval_episodes(args: argparse.Namespace, method: str, stage: int) -> int:
+    """Episodes of one evaluation: --episodes for the task (stage 2) and for SAC's only row;
+    --stage1-episodes for the UAV-alone evaluations of the methods that also have a task row."""
+    if stage == 1 and METHODS[method].kind != "sac" and args.stage1_episodes:
+        return args.stage1_episodes
+    return args.episodes
+
+
 def eval_cmd(args: argparse.Namespace, method: str, run_id: str, layout: str, stage: int, json_out: Path) -> list[str]:
+    n = eval_episodes(args, method, stage)
     if METHODS[method].kind == "sac":
         return [PY, str(HERE / "train_sac.py"), "--eval-only", "--run-id", run_id, "--runs-dir", args.runs_dir,
-                "--layout", layout, "--episodes", str(args.episodes), "--workers", str(args.eval_workers),
+                "--layout", layout, "--episodes", str(n), "--workers", str(args.eval_workers),
                 "--eval-seed", str(args.eval_seed), "--json", str(json_out)]
     return [PY, "-m", "minesar.eval", "--checkpoint", str(Path(args.runs_dir) / run_id), "--layout", layout,
-            "--stage", str(stage), "--episodes", str(args.episodes), "--workers", str(args.eval_workers),
+            "--stage", str(stage), "--episodes", str(n), "--workers", str(args.eval_workers),
             "--seed", str(args.eval_seed), "--json", str(json_out)]
 
 
@@ -180,7 +192,11 @@ def do_evals(args: argparse.Namespace, out: Path, method: str, world: str, seed:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=10.0,
-                    help="wall clock per training run, every method alike (default: %(default)s)")
+                    help="wall clock per training run, every method alike (default: %(default)s); with --steps, "
+                         "the cap of the PPO runs and the whole budget of SAC")
+    ap.add_argument("--steps", type=int, default=0,
+                    help="env-step budget of every PPO run (python -m learner --stop-at-steps: the config's "
+                         "schedules are kept, decaying over its max_steps, and cut at the budget); 0: wall clock only (default)")
     ap.add_argument("--worlds", default=",".join(COUNTERPART),
                     help=f"comma list of worlds to train on, from {sorted(COUNTERPART)} (default: %(default)s)")
     ap.add_argument("--methods", default=",".join(METHODS),
@@ -190,10 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
                          + ", ".join(f"{k}={m.default_seeds}" for k, m in METHODS.items()) + ")")
     ap.add_argument("--first-seed", type=int, default=0, help="seeds are FIRST..FIRST+N-1 (default: %(default)s)")
     ap.add_argument("--episodes", type=int, default=1000, help="evaluation episodes (default: %(default)s)")
+    ap.add_argument("--stage1-episodes", type=int, default=0,
+                    help="episodes of the UAV-alone (stage 1) evaluations of methods that also have a task "
+                         "evaluation (default: --episodes); SAC's stage-1 rows always get --episodes")
     ap.add_argument("--eval-workers", type=int, default=2)
     ap.add_argument("--eval-seed", type=int, default=0, help="evaluation episode i uses seed EVAL_SEED+i")
     ap.add_argument("--envs", type=int, default=16, help="learner envs (default: %(default)s, as docs/results/stage1.md)")
-    ap.add_argument("--train-workers", type=int, default=2, help="learner env worker processes (default: %(default)s)")
+    ap.add_argument("--train-workers", type=int, default=0,
+                    help="learner env worker processes (default: the learner's own, which follows the machine)")
     ap.add_argument("--config", default="configs/paper.yaml")
     ap.add_argument("--runs-dir", default="runs", help="where runs train (default: %(default)s; not committed)")
     ap.add_argument("--prefix", default="t3-", help="run-id prefix inside --runs-dir (default: %(default)s)")
@@ -230,8 +250,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         runs = plan(args)
-        if args.minutes <= 0 or args.episodes < 1 or args.eval_workers < 1:
-            raise ValueError("--minutes, --episodes and --eval-workers must be positive")
+        if args.minutes <= 0 or args.episodes < 1 or args.eval_workers < 1 or args.steps < 0 or args.train_workers < 0 \
+                or args.stage1_episodes < 0:
+            raise ValueError("--minutes, --episodes and --eval-workers must be positive, --steps and --train-workers >= 0")
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,162 @@
+"""Who the learner trains on: membership judged on arrival, with a grace for tokens and data
+that travel separately (the soak lost 287 segments of restarted and dying actors to this).
+
+Drives LearnerService's Zenoh callbacks with stand-in samples, so no session is needed."""
+from __future__ import annotations
+
+import dataclasses
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+import zenoh
+
+from learner.config import default_config
+from learner.service import LearnerService, ServiceOptions
+from minesar.nn.policy import Policy
+from minesar.rollout import Segment
+from minesar.sim.spec import OBS_DIM
+from minesar.wire import encode_segment
+from minesar.wire.topics import alive_key, traj_key
+
+torch.set_num_threads(1)
+RUN, T = "m", 16
+
+
+class _Bytes:
+    def __init__(self, b: bytes) -> None:
+        self.b = b
+
+    def to_bytes(self) -> bytes:
+        return self.b
+
+
+def sample(key: str, data: bytes = b"", kind=zenoh.SampleKind.PUT):
+    return SimpleNamespace(key_expr=key, payload=_Bytes(data), kind=kind)
+
+
+def service(tmp_path, grace: float = 10.0, max_held: int = 64) -> LearnerService:
+    base = default_config()
+    agents = {a: dataclasses.replace(c, buffer_size=10_000, batch_size=16, num_epoch=1, hidden_units=8)
+              for a, c in base.agents.items()}
+    cfg = dataclasses.replace(base, agents=agents)
+    opts = ServiceOptions(run_id=RUN, quiet=True, tensorboard=False, unknown_actor_grace_s=grace,
+                          unknown_actor_max_held=max_held)
+    return LearnerService(cfg, str(tmp_path / "run"), opts)
+
+
+def segment_bytes(svc: LearnerService, actor: str) -> bytes:
+    pol = Policy.from_state(svc.core.trainers["uav"].policy_state(1))
+    obs = np.random.default_rng(0).normal(size=(T, OBS_DIM["uav"])).astype(np.float32)
+    a, logp = pol.act_with_logp(obs)
+    seg = Segment("uav", obs, a, logp, np.zeros(T, np.float32), np.zeros(T, bool), np.zeros(T, bool),
+                  obs.copy(), policy_version=0, stage=1)
+    return encode_segment(RUN, actor, seg)
+
+
+def pump(svc: LearnerService) -> None:
+    """What the main loop does with what has arrived (without waiting on the queue)."""
+    svc._expire_held()
+    while svc._admitted:
+        svc._handle(*svc._admitted.popleft())
+    while not svc.q.empty():
+        svc._handle(*svc.q.get_nowait())
+
+
+def join(svc, actor):
+    svc._on_alive(sample(alive_key(RUN, actor)))
+
+
+def leave(svc, actor):
+    svc._on_alive(sample(alive_key(RUN, actor), kind=zenoh.SampleKind.DELETE))
+
+
+def traj(svc, actor, data):
+    svc._on_traj(sample(traj_key(RUN, "uav", actor), data))
+
+
+def test_segment_queued_while_alive_counts_after_its_actor_died(tmp_path):
+    svc = service(tmp_path)
+    data = segment_bytes(svc, "a-0")
+    join(svc, "a-0")
+    traj(svc, "a-0", data)      # arrives while alive, waits in the ingest queue
+    leave(svc, "a-0")           # the actor is killed before the learner gets to it
+    pump(svc)
+    assert svc.core.per_actor["a-0"] == T
+    assert svc.drops.total == 0
+
+
+def test_segment_before_its_token_is_held_then_admitted(tmp_path):
+    svc = service(tmp_path)
+    data = segment_bytes(svc, "a-1")
+    traj(svc, "a-1", data)
+    traj(svc, "a-1", data)
+    pump(svc)
+    assert svc.core.per_actor["a-1"] == 0 and svc.drops.total == 0  # held, not yet trained on, not dropped
+    join(svc, "a-1")
+    pump(svc)
+    assert svc.core.per_actor["a-1"] == 2 * T
+    assert svc.drops.total == 0
+
+
+def test_segment_in_flight_when_its_actor_left_is_admitted_within_the_grace(tmp_path):
+    svc = service(tmp_path)
+    data = segment_bytes(svc, "a-2")
+    join(svc, "a-2")
+    leave(svc, "a-2")
+    traj(svc, "a-2", data)      # data overtaken by the token's removal
+    pump(svc)
+    assert svc.core.per_actor["a-2"] == T and svc.drops.total == 0
+
+
+def test_stranger_is_dropped_after_the_grace_and_never_trained_on(tmp_path):
+    svc = service(tmp_path, grace=0.2)
+    data = segment_bytes(svc, "stranger")
+    traj(svc, "stranger", data)
+    pump(svc)
+    assert svc.drops.total == 0
+    time.sleep(0.3)
+    pump(svc)
+    snap = svc.drops.snapshot()
+    assert snap["by_reason"] == {"unknown_actor": 1}
+    assert snap["by_sender"] == {"stranger": {"unknown_actor": 1}}
+    join(svc, "stranger")       # a token that comes after the grace admits nothing dropped
+    pump(svc)
+    assert svc.core.per_actor["stranger"] == 0
+
+
+def test_departed_actor_is_unknown_again_after_the_grace(tmp_path):
+    svc = service(tmp_path, grace=0.2)
+    data = segment_bytes(svc, "a-3")
+    join(svc, "a-3")
+    leave(svc, "a-3")
+    time.sleep(0.3)
+    traj(svc, "a-3", data)
+    time.sleep(0.3)
+    pump(svc)
+    assert svc.core.per_actor["a-3"] == 0
+    assert svc.drops.snapshot()["by_reason"] == {"unknown_actor": 1}
+
+
+def test_held_segments_are_bounded_per_actor(tmp_path):
+    svc = service(tmp_path, max_held=3)
+    data = segment_bytes(svc, "flood")
+    for _ in range(5):
+        traj(svc, "flood", data)
+    assert len(svc._held["flood"]) == 3
+    assert svc.drops.snapshot()["by_reason"] == {"unknown_actor": 2}
+    join(svc, "flood")
+    pump(svc)
+    assert svc.core.per_actor["flood"] == 3 * T
+
+
+def test_stage2_does_not_keep_uav_returns_forever(tmp_path):
+    from minesar.rollout import EpisodeStat
+    svc = service(tmp_path)
+    core = svc.core
+    core.stage_ctl._stage = 2  # as after a promotion
+    assert core.stage == 2
+    for _ in range(100):
+        core.add_episodes([EpisodeStat("uav", 1.0, T, True, False, False, False)])
+    assert core._pending_uav_returns == []
