@@ -34,7 +34,7 @@ from learner.core import LearnerCore
 from learner.progress import ProgressPrinter
 from minesar.weights import to_wire
 from minesar.wire.security import zenoh_config
-from minesar.wire import DropCounter, WireError, decode_segment, encode_weights
+from minesar.wire import DropCounter, WireError, decode_segment, encode_weights, split_messages
 from minesar.wire.topics import alive_sub_key, parse_actor_key, parse_traj_key, traj_sub_key, weights_key, stats_sub_key
 
 log = logging.getLogger("minesar.learner")
@@ -62,7 +62,11 @@ class ServiceOptions:
     auth: str | None = None        # zenoh usrpwd dictionary file: one "user:password" per accepted actor
     tls: str | None = None         # YAML: root_ca, cert, key, mtls
     quiet: bool = False
-    queue_size: int = 256          # segments waiting for the learner (backpressure beyond)
+    # segments waiting for the learner (BLOCK backpressure on the actors beyond). 0: one update's
+    # worth of segments (both agents' buffers / horizon): a deeper queue only holds segments that
+    # will be more than max_policy_lag versions old when the learner reaches them (the soak, with
+    # 256, dropped 69 % of all samples as stale).
+    queue_size: int = 0
     extra_listen: tuple[str, ...] = ()
     device: str = "cpu"            # where the updates run (cpu, cuda, cuda:N)
     tensorboard: bool = True       # TensorBoard events beside metrics.jsonl when the package is there
@@ -78,7 +82,7 @@ class LearnerService:
                                 device=opts.device, tensorboard=opts.tensorboard)
         self.run_id = opts.run_id
         self.drops = DropCounter(log)
-        self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size)
+        self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size or self.auto_queue_size(cfg))
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
         self._left_at: dict[str, float] = {}                       # actor -> when its token went away
@@ -90,6 +94,15 @@ class LearnerService:
         self._stop = threading.Event()
         self.progress = ProgressPrinter(quiet=opts.quiet)
         self.backpressure_waits = 0
+        self.glued_recovered = 0   # payloads that were several whole messages (split, each validated)
+        self.glued_segments = 0
+        self._kept: dict[str, int] = {}
+
+    @staticmethod
+    def auto_queue_size(cfg: TrainerConfig) -> int:
+        """One update's worth of segments: both agents' buffers over the shortest time horizon."""
+        horizon = min(c.time_horizon for c in cfg.agents.values())
+        return max(16, sum(c.buffer_size for c in cfg.agents.values()) // max(horizon, 1))
 
     # ------------------------------------------------------------------ zenoh callbacks (other threads)
     def _on_traj(self, sample) -> None:
@@ -191,12 +204,51 @@ class LearnerService:
             self.drops.record(e if isinstance(e, WireError) else WireError("key", str(e)), sender=key[-64:])
             return
         try:  # membership was judged on arrival (_on_traj)
-            _, seg = decode_segment(data, self.run_id, actor_id=actor, agent=agent)
+            segs = [decode_segment(data, self.run_id, actor_id=actor, agent=agent)[1]]
         except WireError as e:
-            self.drops.record(e, sender=actor)
+            segs = self._glued(e, data, actor, agent)
+            if segs is None:
+                self.drops.record(e, sender=actor)
+                self._keep_dropped(e.reason, actor, data)
+                return
+        for seg in segs:
+            self.core.add_episodes(seg.episodes)
+            self.core.add_segment(seg, actor_id=actor, nbytes=len(data) // len(segs))
+
+    def _glued(self, err: WireError, data: bytes, actor: str, agent: str) -> list | None:
+        """Segments of a payload that is several whole trajectory messages end to end (seen in the
+        soak under SIGKILLs and load: msgpack ``ExtraData`` on our own actors' messages), each
+        validated on its own; None when it is not that."""
+        if err.reason != "msgpack" or "ExtraData" not in err.detail:
+            return None
+        parts = split_messages(data)
+        if len(parts) < 2:
+            return None
+        try:
+            segs = [decode_segment(p, self.run_id, actor_id=actor, agent=agent)[1] for p in parts]
+        except WireError:
+            return None
+        self.glued_recovered += 1
+        self.glued_segments += len(segs)
+        if self.glued_recovered == 1:
+            log.warning("a trajectory payload from %s was %d whole messages end to end (%s bytes): each one "
+                        "validated and kept; further ones are only counted (glued_payloads_recovered)",
+                        actor, len(parts), "+".join(str(len(p)) for p in parts))
+        self._keep_dropped("glued", actor, data)
+        return segs
+
+    def _keep_dropped(self, reason: str, sender: str, data: bytes, per_reason: int = 3) -> None:
+        """The first few payloads of each drop reason, kept under the run folder for a post-mortem."""
+        n = self._kept.get(reason, 0)
+        if n >= per_reason or len(data) > 32 * 2**20:
             return
-        self.core.add_episodes(seg.episodes)
-        self.core.add_segment(seg, actor_id=actor, nbytes=len(data))
+        self._kept[reason] = n + 1
+        folder = self.core.run_dir / "dropped"
+        try:
+            folder.mkdir(exist_ok=True)
+            (folder / f"{reason}-{n}-{sender[:64]}.bin").write_bytes(data)
+        except OSError as e:  # diagnostics never stop training
+            log.warning("could not keep a dropped payload: %s", e)
 
     def _on_signal(self, signum, frame) -> None:  # noqa: ARG002
         self._stop.set()
@@ -295,5 +347,6 @@ class LearnerService:
         return {"actors_alive": len(alive), "actors": alive, "dropped": self.drops.snapshot(),
                 "dropped_invalid_total": self.drops.total, "ingest_queue": self.q.qsize(),
                 "backpressure_waits": self.backpressure_waits, "actor_status": status,
+                "glued_payloads_recovered": self.glued_recovered, "glued_segments_recovered": self.glued_segments,
                 # weights messages the actors dropped (their own count, from their last status)
                 "actor_bad_weights_total": sum(int(st.get("bad_weights", 0)) for st in status.values())}

@@ -267,6 +267,17 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
     out.append(f"     samples lost: {lost:.0f} (negative: published after an actor's last status); "
                f"in-flight bound for {len(kills)} kills + {restarts} restart: {horizon_bound}")
     check(lost <= horizon_bound, "no samples lost beyond those in flight")
+    # trajectory messages of our own actors the learner refused (each learner incarnation counts
+    # from zero: sum the last line before each restart and the final one)
+    invalid: dict[str, int] = {}
+    glued = 0
+    for i, x in enumerate(lines):
+        if i + 1 == len(lines) or lines[i + 1].get("resumed_from"):
+            for reason, n in (x.get("dropped") or {}).get("by_reason", {}).items():
+                invalid[reason] = invalid.get(reason, 0) + int(n)
+            glued += int(x.get("glued_payloads_recovered", 0))
+    check(not invalid, f"no trajectory message of our own actors refused (by reason: {invalid or 'none'}); "
+                       f"glued payloads split and kept: {glued}")
 
     if before is not None:
         after = [x for x in lines if x.get("version", 0) > before.get("version", 0)]

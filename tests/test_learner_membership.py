@@ -160,3 +160,38 @@ def test_stage2_does_not_keep_uav_returns_forever(tmp_path):
     for _ in range(100):
         core.add_episodes([EpisodeStat("uav", 1.0, T, True, False, False, False)])
     assert core._pending_uav_returns == []
+
+
+def test_payload_of_two_whole_messages_is_split_and_each_validated(tmp_path):
+    svc = service(tmp_path)
+    one = segment_bytes(svc, "g-0")
+    join(svc, "g-0")
+    traj(svc, "g-0", one + one)
+    pump(svc)
+    assert svc.core.per_actor["g-0"] == 2 * T
+    assert svc.drops.total == 0 and svc.glued_recovered == 1 and svc.glued_segments == 2
+    assert (tmp_path / "run" / "dropped" / "glued-0-g-0.bin").read_bytes() == one + one
+
+
+def test_glued_payload_with_a_bad_part_is_dropped_whole(tmp_path):
+    import msgpack
+    svc = service(tmp_path)
+    one = segment_bytes(svc, "g-1")
+    other_actor = segment_bytes(svc, "g-2")    # valid, but another actor's message on g-1's key
+    join(svc, "g-1")
+    traj(svc, "g-1", one + other_actor)
+    traj(svc, "g-1", one + msgpack.packb({"v": 1}))
+    traj(svc, "g-1", one + one[:100])          # a whole message and a cut one: not two messages
+    pump(svc)
+    assert svc.core.per_actor["g-1"] == 0 and svc.glued_recovered == 0
+    assert svc.drops.snapshot()["by_reason"] == {"msgpack": 3}
+    kept = sorted(x.name for x in (tmp_path / "run" / "dropped").iterdir())
+    assert kept == ["msgpack-0-g-1.bin", "msgpack-1-g-1.bin", "msgpack-2-g-1.bin"]
+
+
+def test_ingest_queue_holds_one_update_of_segments(tmp_path):
+    """A deeper queue only holds segments that will be stale when the learner reaches them."""
+    base = default_config()
+    assert LearnerService.auto_queue_size(base) == (4096 + 4096) // 64
+    svc = service(tmp_path)      # buffer_size 10,000 per agent, horizon 64
+    assert svc.q.maxsize == 20_000 // 64

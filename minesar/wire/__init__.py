@@ -15,6 +15,7 @@ from minesar.wire.messages import (
     StatusMessage,
     WeightsMessage,
     decode_segment,
+    split_messages,
     decode_status,
     decode_weights,
     encode_segment,
@@ -37,7 +38,7 @@ from minesar.wire.topics import (
 __all__ = [
     "ALLOWED_DTYPES", "decode_array", "encode_array", "DropCounter", "REASONS", "WireError",
     "MAX_MESSAGE_BYTES", "MAX_T", "SCHEMA_VERSION", "AgentWeights", "ObsNorm", "StatusMessage",
-    "WeightsMessage", "decode_segment", "decode_status", "decode_weights", "encode_segment",
+    "WeightsMessage", "decode_segment", "split_messages", "decode_status", "decode_weights", "encode_segment",
     "encode_status", "encode_weights", "alive_key", "alive_sub_key", "parse_actor_key", "parse_key",
     "parse_traj_key", "stats_key", "stats_sub_key", "traj_key", "traj_sub_key", "weights_key",
 ]

@@ -311,6 +311,30 @@ def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | No
     return aid, Segment(agent=ag, policy_version=pv, stage=stage, episodes=eps, **arrs)
 
 
+def split_messages(data: bytes, max_parts: int = 16) -> list[bytes]:
+    """The byte spans of the msgpack objects laid end to end in ``data`` (``[data]`` when it is
+    one object or not msgpack). The soak saw payloads that were two of our own trajectory
+    messages glued together (``ExtraData``), a transport artefact; each span is then decoded
+    and validated on its own, so a sender gains nothing it could not get by sending them apart."""
+    spans: list[bytes] = []
+    unpacker = msgpack.Unpacker(raw=False, max_buffer_size=max(len(data), 1), max_ext_len=0, ext_hook=_no_ext,
+                                strict_map_key=True, max_str_len=MAX_STR_LEN)
+    unpacker.feed(data)
+    start = 0
+    try:
+        for _ in unpacker:
+            end = unpacker.tell()
+            spans.append(bytes(data[start:end]))
+            start = end
+            if len(spans) > max_parts:
+                return [bytes(data)]
+    except Exception:  # not a sequence of whole objects
+        return [bytes(data)]
+    if start != len(data) or not spans:
+        return [bytes(data)]
+    return spans
+
+
 # --------------------------------------------------------------------------- architecture
 def check_net_kwargs(agent: str, kwargs: Any) -> dict[str, Any]:
     """The declared architecture of ``agent``'s network, checked against the agent's spaces.
