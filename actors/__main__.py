@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
     ap.add_argument("--randomize-layout", action="store_true",
                     help="a new seeded random layout every episode (domain randomisation)")
+    ap.add_argument("--randomize-vehicle", action="store_true",
+                    help="every episode draws a vehicle: lidar noise/dropouts, mass, rate lag, control latency")
     ap.add_argument("--horizon", type=int, default=64, help="steps per segment (default: %(default)s)")
     ap.add_argument("--actor-prefix", default=None,
                     help="actor ids are PREFIX-0..N-1 (default: the --auth user name, else host name); with "
@@ -50,6 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _prefix() -> str:
     host = re.sub(r"[^A-Za-z0-9_.-]", "-", socket.gethostname())[:40].strip("-.") or "host"
     return f"{host}-{os.getpid()}"
+
+
+def env_overrides(args: argparse.Namespace) -> dict:
+    from minesar.sim.vehicle_noise import VehicleRandomization
+    out: dict = {"randomize_layout": True} if args.randomize_layout else {}
+    if args.randomize_vehicle:
+        out["vehicle_randomization"] = VehicleRandomization().to_dict()
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
                          auth=args.auth, tls=args.tls, status_every_s=args.status_every,
-                         env_overrides={"randomize_layout": True} if args.randomize_layout else {})
+                         env_overrides=env_overrides(args))
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)
     restarts = [0] * len(opts)

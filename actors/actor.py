@@ -147,7 +147,9 @@ class Actor:
                                                  extra={"bad_weights": self.bad_weights,
                                                         "samples_published": self.samples_published,
                                                         "randomize_layout": int(bool(
-                                                            o.env_overrides.get("randomize_layout")))}))
+                                                            o.env_overrides.get("randomize_layout"))),
+                                                        "randomize_vehicle": int(bool(
+                                                            o.env_overrides.get("vehicle_randomization")))}))
                     last_status = now
         finally:
             try:

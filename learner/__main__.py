@@ -38,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stage1-only", action="store_true",
                     help="never promote to stage 2 (the paper's UAV-only comparisons, Fig. 4)")
     ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
+    ap.add_argument("--randomize-vehicle", action="store_true",
+                    help="(--local) every episode draws a vehicle: lidar noise and dropouts, mass (so hover thrust), "
+                         "rate-loop lag, 0-2 steps of control latency (minesar.sim.vehicle_noise; with either "
+                         "layout randomisation or alone)")
     ap.add_argument("--seed", type=int, default=None, help="override the config seed")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--device", default="cpu",
@@ -60,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--randomize-obstacles", action="store_true",
                    help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
                         "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
+    g.add_argument("--randomize-mine", action="store_true",
+                   help="(--local) every episode a new mine: tunnel length, width, height, fork and target angles, "
+                        "branch width and length, victim place, obstacles and start poses (minesar.sim.layout.random_mine)")
     s = ap.add_argument_group("learner service (Zenoh)")
     s.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to listen on (default: %(default)s)")
     s.add_argument("--auth", default=None, help="YAML with user/password (or a dictionary file) that actors must present")
@@ -98,11 +105,17 @@ def load_run_config(args: argparse.Namespace):
 
 
 def _env_overrides(args: argparse.Namespace) -> dict | None:
+    out: dict = {}
     if args.randomize_layout:
-        return {"randomize_layout": True}
+        out["randomize_layout"] = True
     if args.randomize_obstacles:
-        return {"randomize_obstacles": True}
-    return None
+        out["randomize_obstacles"] = True
+    if args.randomize_mine:
+        out["randomize_mine"] = True
+    if args.randomize_vehicle:
+        from minesar.sim.vehicle_noise import VehicleRandomization
+        out["vehicle_randomization"] = VehicleRandomization().to_dict()
+    return out or None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -71,8 +71,13 @@ class LocalTrainer:
         jitter = bool((env_overrides or {}).get("randomize_obstacles"))
         self.core = LearnerCore(cfg, run_dir, resume=resume,
                                 meta={"layout": layout, "randomize_layout": randomize,
-                                      "randomize_obstacles": jitter, "envs": num_envs},
-                                env={**env_provenance(layout, randomize, jitter),
+                                      "randomize_obstacles": jitter,
+                                      "randomize_vehicle": bool((env_overrides or {}).get("vehicle_randomization")),
+                                      "randomize_mine": bool((env_overrides or {}).get("randomize_mine")),
+                                      "envs": num_envs},
+                                env={**env_provenance(layout, randomize, jitter,
+                                                      (env_overrides or {}).get("vehicle_randomization"),
+                                                      bool((env_overrides or {}).get("randomize_mine"))),
                                      "envs": num_envs, "workers": workers},
                                 device=device, tensorboard=tensorboard)
         self.ctx = mp.get_context("spawn")

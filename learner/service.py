@@ -184,6 +184,7 @@ class LearnerService:
             self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
                                         "bad_weights": int(st.extra.get("bad_weights", 0)),
                                         "randomize_layout": bool(st.extra.get("randomize_layout", 0)),
+                                        "randomize_vehicle": bool(st.extra.get("randomize_vehicle", 0)),
                                         "samples_published": int(st.extra.get("samples_published", 0))}
 
     def _on_query(self, query) -> None:

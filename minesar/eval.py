@@ -15,7 +15,7 @@ import multiprocessing as mp
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -99,14 +99,28 @@ def run_policy_episode(env, policies: dict[str, Policy], seed: int, options: dic
     return {"success": env.task_success, "returns": dict(env.returns)}
 
 
-def _episodes(args: tuple) -> list[dict[str, Any]]:
-    path, layout, stage, seeds, lockstep, randomize = args
+class EvalJob(NamedTuple):
+    """One worker's share of an evaluation (picklable for the spawn pool)."""
+
+    path: str
+    layout: str
+    stage: int
+    seeds: list[int]
+    lockstep: int = 16
+    randomize_layout: bool = False
+    vehicle: dict | None = None
+    randomize_mine: bool = False
+
+
+def _episodes(job: tuple) -> list[dict[str, Any]]:
+    path, layout, stage, seeds, lockstep, randomize, vehicle, mine = EvalJob(*job)
     import torch
     torch.set_num_threads(1)
     from minesar.sim import make_env
     policies, _ = load_agents(path)
     out: list[dict[str, Any]] = []
-    envs = [make_env(layout, stage=stage, randomize_layout=randomize) for _ in range(min(lockstep, len(seeds)))]
+    envs = [make_env(layout, stage=stage, randomize_layout=randomize, randomize_mine=mine, vehicle_randomization=vehicle)
+            for _ in range(min(lockstep, len(seeds)))]
     queue = list(seeds)
     obs: list[dict | None] = [None] * len(envs)
     for i, env in enumerate(envs):
@@ -143,7 +157,20 @@ def _episodes(args: tuple) -> list[dict[str, Any]]:
 
 
 def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
-             seed: int = 0, stage: int | None = None, randomize_layout: bool = False) -> dict[str, Any]:
+             seed: int = 0, stage: int | None = None, randomize_layout: bool = False,
+             vehicle_scale: float | None = None, vehicle: dict | None = None,
+             randomize_mine: bool = False) -> dict[str, Any]:
+    """``vehicle_scale``: None, the nominal vehicle; k, every episode draws a vehicle from the
+    training ranges of `VehicleRandomization` widened k times (1: what --randomize-vehicle trains on).
+    ``vehicle``: any `VehicleRandomization` as a dict instead (scripts/dr_falloff.py varies one range)."""
+    if vehicle is not None and vehicle_scale is not None:
+        raise ValueError("evaluate: give vehicle_scale or vehicle, not both")
+    if vehicle is not None:
+        from minesar.sim.vehicle_noise import VehicleRandomization
+        vehicle = VehicleRandomization.from_dict(vehicle).to_dict()  # refuse a bad one before any worker starts
+    elif vehicle_scale is not None:
+        from minesar.sim.vehicle_noise import VehicleRandomization
+        vehicle = VehicleRandomization().scaled(vehicle_scale).to_dict()
     checkpoint = resolve_checkpoint(checkpoint)  # once: the workers read the same file
     policies, trained_stage = load_agents(checkpoint)
     stage = stage or trained_stage
@@ -152,7 +179,7 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     seeds = [seed + i for i in range(episodes)]
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     t = time.perf_counter()
-    jobs = [(str(checkpoint), layout, stage, c, 16, randomize_layout) for c in chunks]
+    jobs = [EvalJob(str(checkpoint), layout, stage, c, 16, randomize_layout, vehicle, randomize_mine) for c in chunks]
     if workers > 1:
         with mp.get_context("spawn").Pool(len(jobs)) as pool:
             results = [r for part in pool.map(_episodes, jobs) for r in part]
@@ -162,8 +189,9 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     k = sum(r["success"] for r in results)
     lo, hi = wilson_interval(k, n)
     return {
-        "checkpoint": str(checkpoint), "layout": "random" if randomize_layout else layout, "stage": stage,
-        "episodes": n, "seed": seed,
+        "checkpoint": str(checkpoint), "layout": "random" if randomize_layout else ("mine" if randomize_mine else layout),
+        "stage": stage,
+        "episodes": n, "seed": seed, "vehicle_scale": vehicle_scale, "vehicle_randomization": vehicle,
         "success_rate": k / n, "ci95": [lo, hi],
         "uav_arrival_rate": sum(r["uav_arrived"] for r in results) / n,
         "collision_rate": sum(r["collided"] for r in results) / n,
@@ -186,16 +214,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="evaluate as this stage (default: the checkpoint's)")
     ap.add_argument("--randomize-layout", action="store_true",
                     help="a new random layout every episode (seeded by the episode seed)")
+    ap.add_argument("--randomize-mine", action="store_true",
+                    help="a new mine every episode (minesar.sim.layout.random_mine: every geometric field varies)")
+    ap.add_argument("--randomize-vehicle", type=float, default=None, metavar="SCALE",
+                    help="every episode draws a vehicle (lidar noise/dropouts, mass, rate lag, latency) from the "
+                         "training ranges widened SCALE times (1: what learner --randomize-vehicle trains on)")
     ap.add_argument("--json", default=None, help="also write the result as one JSON object")
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
         print("error: --episodes and --workers must be >= 1", file=sys.stderr)
         return 2
+    if args.randomize_vehicle is not None and not args.randomize_vehicle >= 0:
+        print(f"error: --randomize-vehicle: SCALE must be >= 0, got {args.randomize_vehicle}", file=sys.stderr)
+        return 2
     try:
         from minesar.sim import load_layout
         load_layout(args.layout)
         res = evaluate(args.checkpoint, args.layout, args.episodes, args.workers, args.seed, args.stage,
-                       args.randomize_layout)
+                       args.randomize_layout, args.randomize_vehicle, randomize_mine=args.randomize_mine)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

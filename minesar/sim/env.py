@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -33,12 +34,13 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
-from minesar.sim.layout import Layout, jitter_layout, load_layout, random_layout
+from minesar.sim.layout import Layout, jitter_layout, load_layout, random_layout, random_mine
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
 from minesar.sim.ugv import UGVParams, UGVState, UGVVelocity, ugv_move, ugv_step
+from minesar.sim.vehicle_noise import EpisodeVehicle, VehicleRandomization
 from minesar.sim.world import MineWorld
 
 _RAD = math.pi / 180.0
@@ -92,7 +94,8 @@ class MineEnv(ParallelEnv):
                  render_mode: str | None = None, *, rewards: RewardParams | None = None,
                  uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
                  command_scales: CommandScales | None = None, mavlink: bool = True,
-                 randomize_layout: bool = False, randomize_obstacles: bool = False) -> None:
+                 randomize_layout: bool = False, randomize_obstacles: bool = False, randomize_mine: bool = False,
+                 vehicle_randomization: VehicleRandomization | dict | None = None) -> None:
         if stage not in (1, 2):
             raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
         if render_mode not in (None, "rgb_array"):
@@ -107,8 +110,14 @@ class MineEnv(ParallelEnv):
         self.use_mavlink = mavlink
         self.randomize_layout = randomize_layout
         self.randomize_obstacles = randomize_obstacles
-        if randomize_layout and randomize_obstacles:
-            raise ValueError("randomize_layout and randomize_obstacles: choose one")
+        self.randomize_mine = randomize_mine
+        if sum(map(bool, (randomize_layout, randomize_obstacles, randomize_mine))) > 1:
+            raise ValueError("randomize_layout, randomize_obstacles and randomize_mine: choose one")
+        if isinstance(vehicle_randomization, dict):
+            vehicle_randomization = VehicleRandomization.from_dict(vehicle_randomization)
+        self.vehicle_randomization = vehicle_randomization
+        self.vehicle: EpisodeVehicle | None = None  # this episode's vehicle (None: the nominal one)
+        self._cmd_queue: deque[RateThrustCommand] = deque()
         self.possible_agents = ["uav", "ugv"]
         self.agents: list[str] = []
         self.observation_spaces = {a: _obs_space(a) for a in self.possible_agents}
@@ -167,6 +176,8 @@ class MineEnv(ParallelEnv):
             self._build(random_layout(int(rng.integers(2**31)), self.base_layout))
         elif self.randomize_obstacles:  # the paper's protocol: same geometry, obstacles and starts redrawn
             self._build(jitter_layout(int(rng.integers(2**31)), self.base_layout))
+        elif self.randomize_mine:  # every geometric field a mine varies, and the start poses
+            self._build(random_mine(int(rng.integers(2**31)), self.base_layout))
         options = options or {}
         branch = options.get("victim_branch")
         if branch is None:
@@ -194,8 +205,28 @@ class MineEnv(ParallelEnv):
         self.outcome = {a: {"arrived": False, "collided": False, "timeout": False} for a in self.possible_agents}
         self.trajectory = {"uav": [(self.uav.x, self.uav.y, self.uav.altitude)], "ugv": [(self.ugv.x, self.ugv.y)]}
         self._last_cmd = RateThrustCommand(0.0, 0.0, 0.0, self.command_scales.hover_thrust)
+        self._draw_vehicle(rng)
         obs = {a: self._observe(a) for a in self.agents}
         return obs, {a: self._info(a) for a in self.agents}
+
+    def _draw_vehicle(self, rng: np.random.Generator) -> None:
+        """This episode's vehicle: drawn last in reset, so the episode's other draws do not move."""
+        if self.vehicle_randomization is None:
+            self.vehicle = None
+            return
+        v = self.vehicle = self.vehicle_randomization.draw(rng)
+        P = self.uav_params
+        self.dyn = UAVDynamics(dataclasses.replace(P, mass=P.mass * v.mass_factor, rate_tau=v.rate_tau),
+                               self.command_scales)
+        self.dyn.max_thrust = P.mass * P.gravity / self.command_scales.hover_thrust  # sized for the nominal mass
+        hover = RateThrustCommand(0.0, 0.0, 0.0, self.command_scales.hover_thrust)
+        self._cmd_queue = deque([hover] * v.latency)
+
+    def _sense(self, ranges, max_range: float) -> tuple[Any, Any]:
+        """Ranges through this episode's sensor (unchanged for the nominal vehicle)."""
+        if self.vehicle is None:
+            return ranges, None
+        return self.vehicle.corrupt(ranges, max_range, self.np_random)
 
     def _dist(self, x: float, y: float) -> float:
         return math.hypot(x - self.victim[0], y - self.victim[1])
@@ -273,7 +304,11 @@ class MineEnv(ParallelEnv):
             else:
                 cmd = act if isinstance(act, RateThrustCommand) else self._uav_command(act)
                 self._last_cmd = cmd
-                self.dyn.step(u, cmd, dt)
+                if self._cmd_queue:  # control latency: what acts now was sent `latency` steps ago
+                    self._cmd_queue.append(cmd)
+                    self.dyn.step(u, self._cmd_queue.popleft(), dt)
+                else:
+                    self.dyn.step(u, cmd, dt)
                 bottom = u.altitude - P.half_height
                 uav_collided = (bottom <= 0.0 or u.altitude + P.half_height >= L.tunnel_height
                                 or W.body_collides((x0, y0), (u.x, u.y), P.radius, bottom))
@@ -344,10 +379,16 @@ class MineEnv(ParallelEnv):
                 d, v = W.down_beam(u.x, u.y, alt, yaw + az, self._tilt, L.uav_down_range)
                 down.append(d)
                 victim.append(1.0 if v else 0.0)
+            if self.vehicle is not None:
+                forward, _ = self._sense(forward, L.uav_forward_range)
+                down, lost = self._sense(down, L.uav_down_range)
+                victim = [0.0 if gone else f for f, gone in zip(victim, lost)]  # no return, no detection
             return uav_observation(forward, down, victim, (u.x, u.y, alt), (u.qw, u.qx, u.qy, u.qz),
                                    self.uav_prev_action)
         g, u = self.ugv, self.uav
         ranges = W.lidar(g.x, g.y, g.yaw, _UGV, L.ugv_lidar_range, L.ugv_lidar_height)
+        if self.vehicle is not None:
+            ranges, _ = self._sense(ranges, L.ugv_lidar_range)
         return ugv_observation(ranges, (g.x, g.y), g.yaw, (u.x, u.y), self.ugv_prev_action)
 
     @property
@@ -380,7 +421,7 @@ class MineEnv(ParallelEnv):
 
 
 _ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout",
-               "randomize_obstacles"}
+               "randomize_obstacles", "randomize_mine", "vehicle_randomization"}
 _LAYOUT_FIELDS = {f.name for f in dataclasses.fields(Layout)}
 
 
@@ -388,7 +429,8 @@ def make_env(layout: str | Layout = "original", stage: int = 2, seed: int | None
              render_mode: str | None = None, **overrides: Any) -> MineEnv:
     """Build the env. ``overrides`` may name any Layout field (``tunnel_width=12``), ``shaping``
     ("potential" | "literal"), or one of: rewards, uav_params, ugv_params, command_scales,
-    mavlink, randomize_layout, randomize_obstacles. Anything else is refused."""
+    mavlink, randomize_layout, randomize_obstacles, randomize_mine, vehicle_randomization. Anything
+    else is refused."""
     lay_over = {k: v for k, v in overrides.items() if k in _LAYOUT_FIELDS}
     env_kw = {k: v for k, v in overrides.items() if k in _ENV_KWARGS}
     shaping = overrides.get("shaping")

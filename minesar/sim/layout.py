@@ -351,6 +351,52 @@ def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, 
     return validate(lay)
 
 
+def random_mine(seed: int, base: Layout | None = None, *, length: tuple[float, float] = (22.0, 40.0),
+                width: tuple[float, float] = (7.0, 15.0), height: tuple[float, float] = (3.2, 5.0),
+                fork_angle: tuple[float, float] = (35.0, 70.0), target_angle: tuple[float, float] = (0.0, 12.0),
+                branch_width: tuple[float, float] = (4.5, 8.0), branch_extra: tuple[float, float] = (2.0, 10.0),
+                victim_distance: tuple[float, float] = (5.5, 9.0), pillars: tuple[int, int] = (2, 6),
+                rocks: tuple[int, int] = (2, 6),
+                uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+                    (2.0, 5.0), (-2.0, 2.0), (1.6, 2.4)),
+                ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0))) -> Layout:
+    """Domain randomisation over every geometric field a mine varies (issue 10, item 4): tunnel
+    length, width and height, fork and target angles, branch width and length (``branch_extra``
+    beyond what the geometry needs), victim distance, obstacle counts and kinds, both start poses
+    (the UAV's altitude too). Wider than `random_layout` (which keeps length, height, branch width
+    and starts). A draw that breaks the layout's own consistency rules is redrawn."""
+    rng = np.random.default_rng(seed)
+    base = base or load_layout("original")
+    last: Exception | None = None
+    for _ in range(50):
+        w, bw = float(rng.uniform(*width)), float(rng.uniform(*branch_width))
+        fa, ta = float(rng.uniform(*fork_angle)), float(rng.uniform(*target_angle))
+        p0 = math.radians(fa)
+        need = max((bw / 2) / math.tan(p0), (w / 2 - bw / 2 * math.cos(p0)) / math.sin(p0)) + 2.0
+        vd = float(rng.uniform(*victim_distance))
+        gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
+                                rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
+        half = w / 2.0
+        (ux0, ux1), (uy0, uy1), (ua0, ua1) = uav_start_box
+        (gx0, gx1), (gy0, gy1) = ugv_start_box
+        h = float(rng.uniform(*height))
+        clamp = lambda v, m: max(-(half - m), min(half - m, v))  # noqa: E731
+        try:
+            lay = dataclasses.replace(
+                base, name=f"mine-{seed}", tunnel_length=float(rng.uniform(*length)), tunnel_width=w,
+                tunnel_height=h, fork_angle_deg=fa, target_angle_deg=ta, branch_width=bw,
+                branch_length=need + vd + float(rng.uniform(*branch_extra)), victim_distance=vd, obstacles=(),
+                generator=gen,
+                uav_start=(float(rng.uniform(ux0, ux1)), clamp(float(rng.uniform(uy0, uy1)), 1.0),
+                           min(float(rng.uniform(ua0, ua1)), h - 0.8)),
+                ugv_start=(float(rng.uniform(gx0, gx1)), clamp(float(rng.uniform(gy0, gy1)), 1.0)))
+            lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
+            return validate(lay)
+        except ValueError as e:  # LayoutError is a ValueError
+            last = e
+    raise LayoutError(f"random_mine({seed}): no consistent layout in 50 draws (last: {last})")
+
+
 def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, int] = (2, 6),
                   rocks: tuple[int, int] = (2, 6), victim_distance_jitter: float = 1.5,
                   uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
