@@ -109,7 +109,7 @@ class EvalJob(NamedTuple):
     lockstep: int = 16
     randomize_layout: bool = False
     vehicle: dict | None = None
-    randomize_mine: bool = False
+    randomize_mine: bool | dict = False
 
 
 def _episodes(job: tuple) -> list[dict[str, Any]]:
@@ -159,7 +159,7 @@ def _episodes(job: tuple) -> list[dict[str, Any]]:
 def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
              seed: int = 0, stage: int | None = None, randomize_layout: bool = False,
              vehicle_scale: float | None = None, vehicle: dict | None = None,
-             randomize_mine: bool = False) -> dict[str, Any]:
+             randomize_mine: bool | dict = False) -> dict[str, Any]:
     """``vehicle_scale``: None, the nominal vehicle; k, every episode draws a vehicle from the
     training ranges of `VehicleRandomization` widened k times (1: what --randomize-vehicle trains on).
     ``vehicle``: any `VehicleRandomization` as a dict instead (scripts/dr_falloff.py varies one range)."""
@@ -190,6 +190,7 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     lo, hi = wilson_interval(k, n)
     return {
         "checkpoint": str(checkpoint), "layout": "random" if randomize_layout else ("mine" if randomize_mine else layout),
+        "mine_ranges": {k: list(v) for k, v in randomize_mine.items()} if isinstance(randomize_mine, dict) else None,
         "stage": stage,
         "episodes": n, "seed": seed, "vehicle_scale": vehicle_scale, "vehicle_randomization": vehicle,
         "success_rate": k / n, "ci95": [lo, hi],

@@ -44,3 +44,20 @@ def test_env_trains_on_a_new_mine_each_episode():
 def test_randomisations_are_exclusive():
     with pytest.raises(ValueError, match="choose one"):
         make_env("original", randomize_mine=True, randomize_obstacles=True)
+
+
+def test_range_overrides_move_one_field_outside_training():
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    from dr_falloff import mine_ranges_for
+    assert mine_ranges_for("width", 0) == {}
+    assert mine_ranges_for("width", 2) == {"width": (17.0, 19.0)}       # (7, 15): d = 2
+    env = make_env("original", stage=1, randomize_mine=mine_ranges_for("width", 2))
+    widths = []
+    for s in range(5):
+        env.reset(seed=s)
+        widths.append(env.layout.tunnel_width)
+    assert all(17.0 <= w <= 19.0 for w in widths)
+    with pytest.raises(ValueError, match="unknown ranges"):
+        make_env("original", randomize_mine={"wind": (0, 1)})

@@ -34,7 +34,7 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
-from minesar.sim.layout import Layout, jitter_layout, load_layout, random_layout, random_mine
+from minesar.sim.layout import MINE_RANGES, Layout, jitter_layout, load_layout, random_layout, random_mine
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
@@ -94,7 +94,7 @@ class MineEnv(ParallelEnv):
                  render_mode: str | None = None, *, rewards: RewardParams | None = None,
                  uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
                  command_scales: CommandScales | None = None, mavlink: bool = True,
-                 randomize_layout: bool = False, randomize_obstacles: bool = False, randomize_mine: bool = False,
+                 randomize_layout: bool = False, randomize_obstacles: bool = False, randomize_mine: bool | dict = False,
                  vehicle_randomization: VehicleRandomization | dict | None = None) -> None:
         if stage not in (1, 2):
             raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
@@ -110,6 +110,11 @@ class MineEnv(ParallelEnv):
         self.use_mavlink = mavlink
         self.randomize_layout = randomize_layout
         self.randomize_obstacles = randomize_obstacles
+        if isinstance(randomize_mine, dict):  # range overrides for random_mine (scripts/dr_falloff.py)
+            unknown = set(randomize_mine) - set(MINE_RANGES)
+            if unknown:
+                raise ValueError(f"randomize_mine: unknown ranges {sorted(unknown)}; known {sorted(MINE_RANGES)}")
+            randomize_mine = {k: tuple(v) for k, v in randomize_mine.items()}
         self.randomize_mine = randomize_mine
         if sum(map(bool, (randomize_layout, randomize_obstacles, randomize_mine))) > 1:
             raise ValueError("randomize_layout, randomize_obstacles and randomize_mine: choose one")
@@ -177,7 +182,8 @@ class MineEnv(ParallelEnv):
         elif self.randomize_obstacles:  # the paper's protocol: same geometry, obstacles and starts redrawn
             self._build(jitter_layout(int(rng.integers(2**31)), self.base_layout))
         elif self.randomize_mine:  # every geometric field a mine varies, and the start poses
-            self._build(random_mine(int(rng.integers(2**31)), self.base_layout))
+            ranges = self.randomize_mine if isinstance(self.randomize_mine, dict) else {}
+            self._build(random_mine(int(rng.integers(2**31)), self.base_layout, **ranges))
         options = options or {}
         branch = options.get("victim_branch")
         if branch is None:

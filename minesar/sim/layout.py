@@ -11,6 +11,7 @@ fork centre, ``target_angle_deg`` off that branch's axis towards its outer wall.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -395,6 +396,11 @@ def random_mine(seed: int, base: Layout | None = None, *, length: tuple[float, f
         except ValueError as e:  # LayoutError is a ValueError
             last = e
     raise LayoutError(f"random_mine({seed}): no consistent layout in 50 draws (last: {last})")
+
+
+# random_mine's ranges (its keyword defaults), by name
+MINE_RANGES: dict[str, tuple] = {n: prm.default for n, prm in inspect.signature(random_mine).parameters.items()
+                                 if isinstance(prm.default, tuple)}
 
 
 def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, int] = (2, 6),
