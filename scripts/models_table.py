@@ -28,7 +28,10 @@ def table(root: Path = ROOT) -> str:
     for mj in sorted((root / "models").glob("*/model.json")):
         m = json.loads(mj.read_text())
         how = f"{m['env_steps'] / 1e6:.2f} M env steps, {m['wall_s'] / 60:.0f} min"
-        how += ", obstacle/victim/start randomness" if m.get("randomization") else ", no randomness"
+        if m.get("randomization"):  # model.json may say it in a few words; older ones did not
+            how += ", " + m.get("randomization_short", "obstacle/victim/start randomness")
+        else:
+            how += ", no randomness"
         ev = m["eval"]
         rows.append(f"| `{mj.parent.name}` | {how} | {_cell(ev['original'])} | {_cell(ev['complex'])} |")
     dj = root / "docs" / "results" / "deploy.json"
