@@ -91,6 +91,7 @@ class LearnerService:
         self.status: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._latest: bytes = b""
+        self._recent_weights: deque[bytes] = deque(maxlen=8)  # see minesar.wire.session.RetainingPublisher
         self._stop = threading.Event()
         self.progress = ProgressPrinter(quiet=opts.quiet)
         self.backpressure_waits = 0
@@ -196,6 +197,7 @@ class LearnerService:
     def _publish_weights(self) -> None:
         agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
         self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents)
+        self._recent_weights.append(self._latest)  # replies still queued in Zenoh keep their bytes alive
         self.weights_pub.put(self._latest)
 
     def _handle(self, key: str, data: bytes) -> None:
