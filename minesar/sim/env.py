@@ -229,9 +229,9 @@ class MineEnv(ParallelEnv):
         self._cmd_queue = deque([hover] * v.latency)
 
     def _sense(self, ranges, max_range: float) -> tuple[Any, Any]:
-        """Ranges through this episode's sensor (unchanged for the nominal vehicle)."""
-        if self.vehicle is None:
-            return ranges, None
+        """Ranges through this episode's randomised sensor; the nominal vehicle's callers skip it,
+        so the common path pays nothing."""
+        assert self.vehicle is not None
         return self.vehicle.corrupt(ranges, max_range, self.np_random)
 
     def _dist(self, x: float, y: float) -> float:

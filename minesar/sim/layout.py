@@ -195,17 +195,26 @@ def _pair(where: str, value: Any, lo: float, hi: float) -> tuple[float, float]:
     return (a, b)
 
 
+def branch_length_needed(tunnel_width: float, branch_width: float, fork_angle_deg: float) -> float:
+    """The shortest branch that still leaves the fork's walls 2 m of straight branch beyond both
+    the apex between the branches and the point where a branch wall meets the tunnel wall; the
+    one rule `validate` and the random generators share."""
+    p0 = math.radians(fork_angle_deg)
+    w = branch_width / 2.0
+    apex_s = w / math.tan(p0)
+    s_a = (tunnel_width / 2.0 - w * math.cos(p0)) / math.sin(p0)
+    return max(apex_s, s_a) + 2.0
+
+
 def validate(layout: Layout) -> Layout:
     """Check ranges and geometric consistency; raise LayoutError naming the field."""
     for name, (lo, hi) in _RANGES.items():
         _check_range(name, getattr(layout, name), lo, hi)
-    p0 = math.radians(layout.fork_angle_deg)
     w = layout.branch_width / 2.0
-    apex_s = w / math.tan(p0)
-    s_a = (layout.tunnel_width / 2.0 - w * math.cos(p0)) / math.sin(p0)
-    if layout.branch_length < max(apex_s, s_a) + 2.0:
+    need = branch_length_needed(layout.tunnel_width, layout.branch_width, layout.fork_angle_deg)
+    if layout.branch_length < need:
         raise LayoutError(
-            f"branch_length: {layout.branch_length} too short for this width/angle (need > {max(apex_s, s_a) + 2.0:.2f})")
+            f"branch_length: {layout.branch_length} too short for this width/angle (need > {need:.2f})")
     if layout.victim_distance > layout.branch_length - layout.victim_radius - 0.5:
         raise LayoutError(f"victim_distance: {layout.victim_distance} must be < branch_length - victim_radius - 0.5")
     lateral = layout.victim_distance * math.sin(math.radians(abs(layout.target_angle_deg)))
@@ -339,9 +348,7 @@ def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, 
     base = base or load_layout("original")
     w = float(rng.uniform(*width))
     fa = float(rng.uniform(*fork_angle))
-    bw = base.branch_width
-    p0 = math.radians(fa)
-    need = max((bw / 2) / math.tan(p0), (w / 2 - bw / 2 * math.cos(p0)) / math.sin(p0)) + 2.0
+    need = branch_length_needed(w, base.branch_width, fa)
     gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
                             rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
     vd = float(rng.uniform(*victim_distance))
@@ -372,8 +379,7 @@ def random_mine(seed: int, base: Layout | None = None, *, length: tuple[float, f
     for _ in range(50):
         w, bw = float(rng.uniform(*width)), float(rng.uniform(*branch_width))
         fa, ta = float(rng.uniform(*fork_angle)), float(rng.uniform(*target_angle))
-        p0 = math.radians(fa)
-        need = max((bw / 2) / math.tan(p0), (w / 2 - bw / 2 * math.cos(p0)) / math.sin(p0)) + 2.0
+        need = branch_length_needed(w, bw, fa)
         vd = float(rng.uniform(*victim_distance))
         gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
                                 rocks=int(rng.integers(rocks[0], rocks[1] + 1)), seed=int(rng.integers(2**31)))
