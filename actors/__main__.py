@@ -46,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
     ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
+    ap.add_argument("--steps-per-version", type=int, default=4096,
+                    help="env steps an actor collects on one policy version before it waits for the learner's "
+                         "next weights: what it sends stays fresh (0: no limit; with many actors, about "
+                         "buffer_size x max_policy_lag / actors; default: %(default)s)")
+    ap.add_argument("--pace-patience", type=float, default=30.0,
+                    help="seconds an actor waits for newer weights before it goes on anyway (default: %(default)s)")
     return ap
 
 
@@ -76,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         prefix = args.actor_prefix or user or _prefix()
         if args.num_actors < 1 or args.envs_per_actor < 1:
             raise ValueError("--num-actors and --envs-per-actor must be >= 1")
+        if args.steps_per_version < 0 or args.pace_patience <= 0:
+            raise ValueError("--steps-per-version must be >= 0 and --pace-patience > 0")
         validate_run_id(args.run_id)
         ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
         if user is not None:
@@ -90,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
                          auth=args.auth, tls=args.tls, status_every_s=args.status_every,
+                         steps_per_version=args.steps_per_version, pace_patience_s=args.pace_patience,
                          env_overrides=env_overrides(args))
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)

@@ -4,6 +4,8 @@ Life cycle: open a session (this process was started with spawn), declare the li
 token ``alive/<actor_id>``, fetch the latest weights from the learner's queryable (retrying
 while the learner is away), then loop: adopt newer weights from the publisher, collect one
 time horizon, publish each segment (BLOCK + RELIABLE), publish a status now and then.
+After ``steps_per_version`` env steps on one policy version it waits for the next
+(`actors.pacing.VersionPacer`), so what it sends is still fresh when the learner reads it.
 While no learner is subscribed the actor waits instead of stepping, keeping its envs and
 episodes where they are; Zenoh reconnects by itself when the learner comes back.
 """
@@ -32,6 +34,10 @@ class ActorOptions:
     tls: str | None = None      # YAML: root_ca, cert, key, mtls
     status_every_s: float = 5.0
     connect_check_s: float = 3.0  # say "no session with ..." after this long without a transport
+    # flow control (actors/pacing.py): env steps per policy version before waiting for the next
+    # (4096: one update of the paper's buffer, both agents; 0: no limit), and for how long at most
+    steps_per_version: int = 4096
+    pace_patience_s: float = 30.0
     env_overrides: dict[str, Any] = field(default_factory=dict)
 
 
@@ -46,10 +52,12 @@ class Actor:
         self.samples_published = 0  # segment samples put on the wire (the soak accounts for them)
         self.bad_weights = 0
         self.bad_weights_by_reason: dict[str, int] = {}
+        self.weights_arrived = threading.Event()  # wakes a pacing wait
 
     def _on_weights(self, sample) -> None:
         with self._lock:
             self._pending = sample.payload.to_bytes()
+        self.weights_arrived.set()
 
     def _adopt(self, col) -> bool:
         """Install the newest weights received, if any. A message that fails the wire check,
@@ -96,7 +104,9 @@ class Actor:
         from minesar.wire.security import zenoh_config
         from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
         from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
+        from actors.pacing import VersionPacer
         o = self.opts
+        pacer = VersionPacer(o.steps_per_version, o.pace_patience_s)
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
         session = open_session(zc)
         opened = time.monotonic()
@@ -133,6 +143,10 @@ class Actor:
                 if not pubs["uav"].matching_status.matching:
                     time.sleep(0.2)  # no learner listening: keep our place, do not step
                     continue
+                if pacer.should_wait((self.version, col.stage), col.env_steps):
+                    self.weights_arrived.wait(0.05)  # this version's budget is spent
+                    self.weights_arrived.clear()
+                    continue
                 segs, stats = col.collect(o.horizon)
                 attach_episodes(segs, stats)
                 for seg in segs:
@@ -146,6 +160,9 @@ class Actor:
                                                  episodes=len(stats), sps=sps, policy_version=self.version,
                                                  extra={"bad_weights": self.bad_weights,
                                                         "samples_published": self.samples_published,
+                                                        "pace_waits": pacer.waits,
+                                                        "pace_timeouts": pacer.timeouts,
+                                                        "pace_waited_s": round(pacer.waited_s, 1),
                                                         "randomize_layout": int(bool(
                                                             o.env_overrides.get("randomize_layout"))),
                                                         "randomize_vehicle": int(bool(

@@ -186,7 +186,9 @@ class LearnerService:
                                         "bad_weights": int(st.extra.get("bad_weights", 0)),
                                         "randomize_layout": bool(st.extra.get("randomize_layout", 0)),
                                         "randomize_vehicle": bool(st.extra.get("randomize_vehicle", 0)),
-                                        "samples_published": int(st.extra.get("samples_published", 0))}
+                                        "samples_published": int(st.extra.get("samples_published", 0)),
+                                        "pace_waits": int(st.extra.get("pace_waits", 0)),
+                                        "pace_waited_s": float(st.extra.get("pace_waited_s", 0.0))}
 
     def _on_query(self, query) -> None:
         data = self._latest

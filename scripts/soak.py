@@ -177,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
                     events.append({"kind": "kill", "t": el, "pid": victim.pid, "version": v})
                     print(f"[{el / 60:5.1f} min] SIGKILL actor pid {victim.pid}", flush=True)
                 next_kill += args.kill_every * 60
+            if el >= next_poison and restart_at - 30 <= el < restart_at + 60:
+                # a learner being stopped or resuming may never publish it: poison after it is back
+                next_poison = restart_at + 60
             if el >= next_poison:
                 lp = find(launcher, "learner")
                 if lp:
@@ -267,6 +270,11 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
     out.append(f"     samples lost: {lost:.0f} (negative: published after an actor's last status); "
                f"in-flight bound for {len(kills)} kills + {restarts} restart: {horizon_bound}")
     check(lost <= horizon_bound, "no samples lost beyond those in flight")
+    total = accounted or 1
+    last_status = (lines[-1].get("actor_status") or {}) if lines else {}
+    out.append(f"     stale: {stale / total:.1%} of the samples accounted; actors' pacing in their last status: "
+               f"{sum(int(st.get('pace_waits', 0)) for st in last_status.values())} waits, "
+               f"{sum(float(st.get('pace_waited_s', 0.0)) for st in last_status.values()):.0f} s waited")
     # trajectory messages of our own actors the learner refused (each learner incarnation counts
     # from zero: sum the last line before each restart and the final one)
     invalid: dict[str, int] = {}

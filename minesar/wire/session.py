@@ -58,6 +58,12 @@ class ZenohConfig:
     connect_exit_on_failure: bool | None = None  # zenoh "connect/exit_on_failure"
     lease_ms: int | None = None                 # zenoh "transport/link/tx/lease"
     shared_memory: bool | None = None           # zenoh "transport/shared_memory/enabled"
+    # How long a BLOCK put may wait for room before zenoh closes the whole transport (its
+    # default, 5 s, is shorter than a busy learner's pause on 2 cores: the 30-minute soak saw
+    # actors' sessions closed and reopened, and what their queues and sockets held lost).
+    # BLOCK is how MineSAR holds an actor while the learner catches up, so allow a minute; a
+    # dead peer is still noticed by the lease (10 s) and by TCP.
+    block_close_after_ms: int | None = 60_000   # zenoh ".../congestion_control/block/wait_before_close"
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def settings(self) -> dict[str, Any]:
@@ -106,6 +112,10 @@ class ZenohConfig:
             s["connect/exit_on_failure"] = bool(self.connect_exit_on_failure)
         if self.lease_ms is not None:
             s["transport/link/tx/lease"] = int(self.lease_ms)
+        if self.block_close_after_ms is not None:
+            if self.block_close_after_ms <= 0:
+                raise ValueError(f"block_close_after_ms: must be > 0, got {self.block_close_after_ms}")
+            s["transport/link/tx/queue/congestion_control/block/wait_before_close"] = int(self.block_close_after_ms) * 1000
         if self.shared_memory is not None:
             s["transport/shared_memory/enabled"] = bool(self.shared_memory)
         s.update(self.overrides)

@@ -1,0 +1,59 @@
+"""Flow control for an actor: at most one update's worth of experience per policy version.
+
+Why: Zenoh's BLOCK congestion control only holds an actor once every buffer between it and
+the learner is full, and on one machine those buffers (the publisher's queue, the loopback
+socket, the subscriber's) hold tens of megabytes: hundreds of segments, many updates' worth.
+What the learner reads from there is older than ``max_policy_lag`` and is dropped as stale
+(the 30-minute soak: 70 % of all samples). An actor that stops stepping after ``budget`` env
+steps on one policy version, until the learner's next weights come, keeps what is in flight
+near what the learner will use. ``patience_s`` bounds the wait, so a lost weights message or
+a learner that needs more than this actor's budget cannot stall the fleet.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Hashable
+
+
+class VersionPacer:
+    """Decides, before each collect, whether the actor should wait for newer weights."""
+
+    def __init__(self, budget: int, patience_s: float = 30.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if budget < 0:
+            raise ValueError(f"budget: env steps per policy version must be >= 0 (0: no limit), got {budget}")
+        if patience_s <= 0:
+            raise ValueError(f"patience_s: must be > 0, got {patience_s}")
+        self.budget, self.patience_s, self.clock = int(budget), float(patience_s), clock
+        self.version: Hashable | None = None
+        self.start_steps = 0
+        self.waiting_since: float | None = None
+        self.waits = 0        # times the budget was spent before new weights came
+        self.timeouts = 0     # waits that ran out of patience (the actor went on)
+        self.waited_s = 0.0   # time spent waiting, all waits together
+
+    def should_wait(self, version: Hashable, env_steps: int) -> bool:
+        """True while the budget of ``version`` is spent and patience lasts; call again soon.
+        ``version`` is whatever identifies the weights in use: the actor passes (policy
+        version, stage), since Algorithm 1's switch republishes the same version for stage 2."""
+        if version != self.version:
+            self._end_wait()
+            self.version, self.start_steps = version, env_steps
+            return False
+        if self.budget == 0 or env_steps - self.start_steps < self.budget:
+            return False
+        now = self.clock()
+        if self.waiting_since is None:
+            self.waiting_since = now
+            self.waits += 1
+        if now - self.waiting_since < self.patience_s:
+            return True
+        self._end_wait()
+        self.timeouts += 1
+        self.start_steps = env_steps  # a new budget on the same version
+        return False
+
+    def _end_wait(self) -> None:
+        if self.waiting_since is not None:
+            self.waited_s += self.clock() - self.waiting_since
+            self.waiting_since = None

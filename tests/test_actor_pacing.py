@@ -1,0 +1,75 @@
+"""An actor collects at most one budget of env steps per policy version (actors/pacing.py)."""
+from __future__ import annotations
+
+import pytest
+
+from actors.__main__ import build_parser, main
+from actors.pacing import VersionPacer
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_waits_once_the_versions_budget_is_spent_and_not_before():
+    clock = Clock()
+    p = VersionPacer(budget=1024, patience_s=30.0, clock=clock)
+    assert not p.should_wait(3, 0)          # first sight of version 3: its budget starts here
+    assert not p.should_wait(3, 512)
+    assert not p.should_wait(3, 1023)
+    assert p.should_wait(3, 1024)           # spent
+    clock.t += 5.0
+    assert p.should_wait(3, 1024)           # still waiting, patience left
+    assert (p.waits, p.timeouts) == (1, 0)
+    assert not p.should_wait(4, 1024)       # new weights: a fresh budget from this step
+    assert p.waited_s == pytest.approx(5.0)
+    assert not p.should_wait(4, 2047) and p.should_wait(4, 2048)
+    assert p.waits == 2
+
+
+def test_patience_runs_out_and_the_actor_goes_on_with_a_new_budget():
+    clock = Clock()
+    p = VersionPacer(budget=100, patience_s=10.0, clock=clock)
+    p.should_wait(1, 0)
+    assert p.should_wait(1, 100)
+    clock.t += 9.9
+    assert p.should_wait(1, 100)
+    clock.t += 0.2
+    assert not p.should_wait(1, 100)        # a lost weights message cannot stall the actor forever
+    assert (p.waits, p.timeouts) == (1, 1) and p.waited_s == pytest.approx(10.1)
+    assert not p.should_wait(1, 199) and p.should_wait(1, 200)  # the new budget counts from 100
+
+
+def test_a_lower_version_after_a_learner_restart_is_new_weights_too():
+    p = VersionPacer(budget=10, clock=Clock())
+    p.should_wait(50, 0)
+    assert p.should_wait(50, 10)
+    assert not p.should_wait(49, 10)        # resumed from an older checkpoint: adopt and go on
+
+
+def test_the_stage_switch_on_the_same_version_is_new_weights():
+    p = VersionPacer(budget=10, clock=Clock())
+    p.should_wait((7, 1), 0)
+    assert p.should_wait((7, 1), 10)
+    assert not p.should_wait((7, 2), 10)    # Algorithm 1 promoted: same version, stage 2
+
+
+def test_zero_budget_never_waits_and_bad_values_are_refused():
+    p = VersionPacer(budget=0, clock=Clock())
+    assert not any(p.should_wait(1, n) for n in (0, 10**6, 10**9))
+    with pytest.raises(ValueError, match="budget"):
+        VersionPacer(budget=-1)
+    with pytest.raises(ValueError, match="patience_s"):
+        VersionPacer(budget=10, patience_s=0)
+
+
+def test_cli_flags_and_refusals(capsys):
+    args = build_parser().parse_args(["--run-id", "r", "--steps-per-version", "2048", "--pace-patience", "5"])
+    assert (args.steps_per_version, args.pace_patience) == (2048, 5.0)
+    assert build_parser().parse_args(["--run-id", "r"]).steps_per_version == 4096
+    assert main(["--run-id", "r", "--steps-per-version", "-1"]) == 2
+    assert "--steps-per-version" in capsys.readouterr().err

@@ -1,0 +1,108 @@
+"""BLOCK backpressure holds a publisher while its subscriber is busy, without losing the session.
+
+Zenoh closes a transport whose BLOCK put has waited ``wait_before_close`` (its default 5 s),
+and what the queues and sockets held is lost: the 30-minute soak saw actors' sessions drop
+and reopen while the learner paused. `ZenohConfig.block_close_after_ms` (60 s) is the fix;
+the control run with zenoh's 5 s shows the failure is real on this machine.
+"""
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from minesar.wire.session import ZenohConfig, declare_publisher, open_session, spawn_context
+
+STALL_S = 6.5       # longer than zenoh's default wait_before_close, shorter than the lease (10 s)
+PUBLISH_S = 9.0
+PAYLOAD = 200_000
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _subscriber(port: int, ready, out) -> None:
+    s = open_session(ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]))
+    got = [0]
+    alive: list[str] = []
+
+    def on_data(sample) -> None:
+        got[0] += 1
+        if got[0] == 50:
+            time.sleep(STALL_S)  # a learner busy with an update while its ingest queue is full
+
+    s.declare_subscriber("bp/data", on_data)
+    s.liveliness().declare_subscriber("bp/alive/**", lambda smp: alive.append(str(smp.kind)))
+    ready.set()
+    time.sleep(PUBLISH_S + STALL_S + 4.0)
+    out.put(("sub", got[0], alive))
+    s.close()
+
+
+def _publisher(port: int, close_after_ms: int, out) -> None:
+    import zenoh
+    s = open_session(ZenohConfig(connect=[f"tcp/127.0.0.1:{port}"], block_close_after_ms=close_after_ms))
+    token = s.liveliness().declare_token("bp/alive/p")
+    pub = declare_publisher(s, "bp/data")  # BLOCK + RELIABLE
+    assert pub.congestion_control == zenoh.CongestionControl.BLOCK
+    time.sleep(1.0)
+    sent, longest = 0, 0.0
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < PUBLISH_S:
+        t = time.monotonic()
+        pub.put(bytes(PAYLOAD))
+        longest = max(longest, time.monotonic() - t)
+        sent += 1
+    time.sleep(2.0)
+    out.put(("pub", sent, longest))
+    token.undeclare()
+    s.close()
+
+
+def _run(close_after_ms: int) -> tuple[int, float, int, list[str]]:
+    ctx = spawn_context()
+    port, ready, out = _free_port(), ctx.Event(), ctx.Queue()
+    sub = ctx.Process(target=_subscriber, args=(port, ready, out), daemon=True)
+    sub.start()
+    assert ready.wait(15.0), "subscriber did not start"
+    pub = ctx.Process(target=_publisher, args=(port, close_after_ms, out), daemon=True)
+    pub.start()
+    res = {}
+    for _ in range(2):
+        tag, *rest = out.get(timeout=PUBLISH_S + STALL_S + 30.0)
+        res[tag] = rest
+    for p in (pub, sub):
+        p.join(timeout=10)
+        if p.is_alive():
+            p.kill()
+    (sent, longest), (got, alive) = res["pub"], res["sub"]
+    return sent, longest, got, alive
+
+
+def test_default_block_close_keeps_the_session_and_every_message():
+    assert ZenohConfig().settings()["transport/link/tx/queue/congestion_control/block/wait_before_close"] == 60_000_000
+    sent, longest, got, alive = _run(ZenohConfig().block_close_after_ms)
+    assert longest > 5.0, "the stall did not hold the publisher: the test proves nothing"
+    assert got == sent, f"{sent - got} of {sent} messages lost"
+    # one token for the whole run (its DELETE is the publisher's own undeclare at the end)
+    assert alive.count("SampleKind.PUT") == 1, f"the publisher's session was closed and reopened: {alive}"
+
+
+@pytest.mark.parametrize("close_after_ms", [5_000])  # zenoh's own default
+def test_control_zenohs_default_closes_the_session_and_loses_messages(close_after_ms):
+    sent, longest, got, alive = _run(close_after_ms)
+    assert longest == pytest.approx(5.0, abs=1.0)
+    assert alive.count("SampleKind.PUT") >= 2 and got < sent  # closed, reopened, messages lost
+
+
+def test_block_close_after_must_be_positive():
+    with pytest.raises(ValueError, match="block_close_after_ms"):
+        ZenohConfig(block_close_after_ms=0).settings()
+    assert "transport/link/tx/queue/congestion_control/block/wait_before_close" not in \
+        ZenohConfig(block_close_after_ms=None).settings()
+
+
