@@ -14,7 +14,7 @@ steps/s end to end on two. This measures, in one run, whether the arithmetic all
 4. the bound these give: samples/s at 100 % of the peak, and, with the collector's CPU
    per env step (``Collector.collect`` with inference, stage 1, one thread), the most env
    steps/s two cores can reach when one does nothing but updates and the other nothing but
-   collection, perfectly overlapped.
+   collection, perfectly overlapped, and when the same work is spread evenly over both.
 
     .venv/bin/python scripts/bench_roofline.py [--config configs/paper.yaml] [--repeats 3]
         [--out docs/results/bench_roofline.txt]
@@ -129,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     lines.append(f"stage 1 on two cores, one updating, one collecting, perfectly overlapped: at most {bound:,.0f} env steps/s "
                  f"with the update as measured, {bound_peak:,.0f} with the update at 100 % of the matmul peak "
                  f"(goal 10,000: x{10_000 / bound_peak:.2f} of that)")
+    lines.append(f"the same work spread evenly over both cores (each collecting and updating in turn, no overhead): "
+                 f"at most {2e6 / (us + learner_us):,.0f} env steps/s as measured, "
+                 f"{2e6 / (us + flop_uav / peak * 1e6):,.0f} at 100 % of the matmul peak")
     lines.append(f"total {time.perf_counter() - t_all:.0f} s; load avg {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     report = "\n".join(lines)
     print(report)
