@@ -46,10 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
     ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
-    ap.add_argument("--steps-per-version", type=int, default=4096,
-                    help="env steps an actor collects on one policy version before it waits for the learner's "
-                         "next weights: what it sends stays fresh (0: no limit; with many actors, about "
-                         "buffer_size x max_policy_lag / actors; default: %(default)s)")
+    ap.add_argument("--steps-per-version", type=int, default=6144,
+                    help="env steps the whole fleet collects on one policy version before its actors wait for "
+                         "the learner's next weights, shared among the actors alive: what they send stays fresh "
+                         "(about 1.5 x the learner's buffer_size; 0: no limit; default: %(default)s)")
     ap.add_argument("--pace-patience", type=float, default=30.0,
                     help="seconds an actor waits for newer weights before it goes on anyway (default: %(default)s)")
     return ap

@@ -1,4 +1,4 @@
-"""Flow control for an actor: at most one update's worth of experience per policy version.
+"""Flow control for actors: the fleet collects about one update's worth per policy version.
 
 Why: Zenoh's BLOCK congestion control only holds an actor once every buffer between it and
 the learner is full, and on one machine those buffers (the publisher's queue, the loopback
@@ -8,11 +8,27 @@ What the learner reads from there is older than ``max_policy_lag`` and is droppe
 steps on one policy version, until the learner's next weights come, keeps what is in flight
 near what the learner will use. ``patience_s`` bounds the wait, so a lost weights message or
 a learner that needs more than this actor's budget cannot stall the fleet.
+
+The budget is the fleet's: each actor takes its share (`fleet_share`) of ``--steps-per-version``
+over the actors it sees alive (their liveliness tokens). When actors outpace the learner, a
+fleet budget of k updates per version has 1 - 1/k of what it sends dropped as stale (the soak
+with k = 2, two actors at one update each: 50 %); k = 1 would serialise collection and updates
+and starve the learner whenever some of a version's data is lost (a killed actor). The default
+is k = 1.5 with the paper's buffer (6144 env steps): at most a third stale, and a third of a
+version's data can be lost before the learner waits for the actors' patience.
 """
 from __future__ import annotations
 
 import time
 from typing import Callable, Hashable
+
+
+def fleet_share(total: int, actors: int, granularity: int) -> int:
+    """This actor's budget when ``total`` env steps per version are shared by ``actors``:
+    never below one collect (``granularity``), which an actor cannot split; 0 stays 0."""
+    if total <= 0:
+        return 0
+    return max(int(granularity), -(-int(total) // max(1, int(actors))))
 
 
 class VersionPacer:

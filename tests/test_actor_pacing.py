@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from actors.__main__ import build_parser, main
-from actors.pacing import VersionPacer
+from actors.pacing import VersionPacer, fleet_share
 
 
 class Clock:
@@ -67,9 +67,18 @@ def test_zero_budget_never_waits_and_bad_values_are_refused():
         VersionPacer(budget=10, patience_s=0)
 
 
+def test_the_fleet_shares_one_budget_and_no_actor_goes_below_one_collect():
+    assert fleet_share(6144, 1, 512) == 6144
+    assert fleet_share(6144, 2, 512) == 3072
+    assert fleet_share(6144, 5, 512) == 1229          # rounded up: the fleet never gets less
+    assert fleet_share(6144, 64, 512) == 512          # one collect is the least an actor can do
+    assert fleet_share(6144, 0, 512) == 6144          # before its own token is seen
+    assert fleet_share(0, 3, 512) == 0                # no limit stays no limit
+
+
 def test_cli_flags_and_refusals(capsys):
     args = build_parser().parse_args(["--run-id", "r", "--steps-per-version", "2048", "--pace-patience", "5"])
     assert (args.steps_per_version, args.pace_patience) == (2048, 5.0)
-    assert build_parser().parse_args(["--run-id", "r"]).steps_per_version == 4096
+    assert build_parser().parse_args(["--run-id", "r"]).steps_per_version == 6144
     assert main(["--run-id", "r", "--steps-per-version", "-1"]) == 2
     assert "--steps-per-version" in capsys.readouterr().err
