@@ -267,7 +267,9 @@ class LearnerService:
         session = open_session(self.zcfg)
         t0 = time.monotonic()
         try:
-            self.weights_pub = declare_publisher(session, weights_key(self.run_id))
+            # weights are ~0.6 MB each: 256 kept (the traj default) would hold ~160 MB for nothing;
+            # what is queued behind a put is a handful of messages, as for the queryable's replies
+            self.weights_pub = declare_publisher(session, weights_key(self.run_id), keep=8)
             self._publish_weights()
             subs = [
                 session.declare_subscriber(traj_sub_key(self.run_id), self._on_traj),
