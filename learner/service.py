@@ -91,7 +91,6 @@ class LearnerService:
         self.status: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._latest: bytes = b""
-        self._recent_weights: deque[bytes] = deque(maxlen=8)  # see minesar.wire.session.RetainingPublisher
         self._stop = threading.Event()
         self.progress = ProgressPrinter(quiet=opts.quiet)
         self.backpressure_waits = 0
@@ -199,7 +198,6 @@ class LearnerService:
     def _publish_weights(self) -> None:
         agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
         self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents)
-        self._recent_weights.append(self._latest)  # replies still queued in Zenoh keep their bytes alive
         self.weights_pub.put(self._latest)
 
     def _handle(self, key: str, data: bytes) -> None:
@@ -267,9 +265,7 @@ class LearnerService:
         session = open_session(self.zcfg)
         t0 = time.monotonic()
         try:
-            # weights are ~0.6 MB each: 256 kept (the traj default) would hold ~160 MB for nothing;
-            # what is queued behind a put is a handful of messages, as for the queryable's replies
-            self.weights_pub = declare_publisher(session, weights_key(self.run_id), keep=8)
+            self.weights_pub = declare_publisher(session, weights_key(self.run_id))
             self._publish_weights()
             subs = [
                 session.declare_subscriber(traj_sub_key(self.run_id), self._on_traj),

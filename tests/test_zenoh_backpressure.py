@@ -106,3 +106,53 @@ def test_block_close_after_must_be_positive():
         ZenohConfig(block_close_after_ms=None).settings()
 
 
+
+
+def _stalled_subscriber(port: int, ready, out) -> None:
+    s = open_session(ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]))
+    got: list[bytes] = []
+
+    def on_data(sample) -> None:
+        if not got:
+            time.sleep(2.0)  # every later put waits in the publisher's queue meanwhile
+        got.append(sample.payload.to_bytes()[:4])
+
+    s.declare_subscriber("bp/copy", on_data)
+    ready.set()
+    time.sleep(7.0)
+    out.put(got)
+    s.close()
+
+
+def _overwriting_publisher(port: int) -> None:
+    import ctypes
+    import sys
+    s = open_session(ZenohConfig(connect=[f"tcp/127.0.0.1:{port}"]))
+    pub = declare_publisher(s, "bp/copy")
+    time.sleep(1.0)
+    for i in range(5):
+        payload = bytes([i]) * 20_000
+        pub.put(payload)
+        # what the bytes object held is overwritten once put returned (CPython layout: the data
+        # ends one NUL byte before the object does)
+        ctypes.memset(id(payload) + sys.getsizeof(payload) - len(payload) - 1, 0xEE, 4)
+        assert payload[:4] == b"\xee" * 4
+    time.sleep(4.0)
+    s.close()
+
+
+def test_put_copies_the_payload_before_it_returns():
+    """The premise of the undecodable-payload analysis (docs/distributed.md): what a put sends
+    no longer depends on the Python object once put has returned, even while the message still
+    waits in the queue behind a stalled subscriber. Holding payloads after put cannot help."""
+    ctx = spawn_context()
+    port, ready, out = _free_port(), ctx.Event(), ctx.Queue()
+    sub = ctx.Process(target=_stalled_subscriber, args=(port, ready, out), daemon=True)
+    sub.start()
+    assert ready.wait(15.0)
+    pub = ctx.Process(target=_overwriting_publisher, args=(port,), daemon=True)
+    pub.start()
+    pub.join(timeout=30)
+    got = out.get(timeout=30)
+    sub.join(timeout=10)
+    assert got == [bytes([i]) * 4 for i in range(5)]

@@ -14,7 +14,6 @@ import json
 import multiprocessing
 import os
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
@@ -159,31 +158,8 @@ def spawn_context() -> multiprocessing.context.SpawnContext:
     return multiprocessing.get_context("spawn")
 
 
-class RetainingPublisher:
-    """A publisher that keeps its last ``keep`` payloads referenced after ``put`` returns.
-
-    Why: the soak's undecodable trajectory messages (msgpack ``ExtraData``) were our own
-    payloads whose first ~24 bytes had been overwritten with what looks like allocator
-    free-list pointers (kept in ``runs/RUN/dropped/``): the bytes object passed to ``put`` was
-    freed while the message still sat in Zenoh's TX queue (BLOCK congestion lets ``put``
-    return before the send). Holding the last payloads until far more have been queued
-    after them keeps that memory alive; everything else is the wrapped publisher's."""
-
-    def __init__(self, publisher: zenoh.Publisher, keep: int = 256) -> None:
-        self._pub = publisher
-        self._kept: deque[Any] = deque(maxlen=max(1, keep))
-
-    def put(self, payload: Any, **kw: Any) -> None:
-        self._kept.append(payload)
-        self._pub.put(payload, **kw)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._pub, name)
-
-
 def declare_publisher(session: zenoh.Session, key: str, reliable: bool = True, *,
-                      express: bool = False, priority: zenoh.Priority | None = None,
-                      keep: int = 256) -> RetainingPublisher:
+                      express: bool = False, priority: zenoh.Priority | None = None) -> zenoh.Publisher:
     """A publisher with explicit QoS.
 
     ``reliable=True`` (trajectories, weights): ``CongestionControl.BLOCK`` and
@@ -197,7 +173,9 @@ def declare_publisher(session: zenoh.Session, key: str, reliable: bool = True, *
     kw: dict[str, Any] = {"congestion_control": cc, "reliability": rel, "express": express}
     if priority is not None:
         kw["priority"] = priority
-    return RetainingPublisher(session.declare_publisher(key, **kw), keep)
+    # put copies the payload into zenoh's memory before it returns (zenoh-python's ZBytes from
+    # bytes; tests/test_zenoh_backpressure.py), so nothing needs to keep the bytes alive after it
+    return session.declare_publisher(key, **kw)
 
 
 def payload_bytes(sample_or_zbytes: Any) -> bytes:
