@@ -17,6 +17,8 @@ import socket
 import sys
 import time
 
+from actors.pacing import FLEET_STEPS_PER_VERSION, fleet_share
+
 log = logging.getLogger("minesar.actors")
 
 
@@ -46,10 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
     ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
-    ap.add_argument("--steps-per-version", type=int, default=6144,
-                    help="env steps the whole fleet collects on one policy version before its actors wait for "
-                         "the learner's next weights, shared among the actors alive: what they send stays fresh "
-                         "(about 1.5 x the learner's buffer_size; 0: no limit; default: %(default)s)")
+    ap.add_argument("--fleet-steps-per-version", type=int, default=FLEET_STEPS_PER_VERSION,
+                    help="env steps all actors of the run together collect on one policy version before they wait "
+                         "for the learner's next weights, so what they send stays fresh (about 1.5 x the learner's "
+                         "buffer_size; 0: no limit; default: %(default)s)")
+    ap.add_argument("--fleet-actors", type=int, default=None,
+                    help="actors in the whole run, over every machine, that share that budget "
+                         "(default: --num-actors, i.e. this machine's only)")
     ap.add_argument("--pace-patience", type=float, default=30.0,
                     help="seconds an actor waits for newer weights before it goes on anyway (default: %(default)s)")
     return ap
@@ -82,8 +87,12 @@ def main(argv: list[str] | None = None) -> int:
         prefix = args.actor_prefix or user or _prefix()
         if args.num_actors < 1 or args.envs_per_actor < 1:
             raise ValueError("--num-actors and --envs-per-actor must be >= 1")
-        if args.steps_per_version < 0 or args.pace_patience <= 0:
-            raise ValueError("--steps-per-version must be >= 0 and --pace-patience > 0")
+        if args.fleet_steps_per_version < 0 or args.pace_patience <= 0:
+            raise ValueError("--fleet-steps-per-version must be >= 0 and --pace-patience > 0")
+        fleet = args.fleet_actors if args.fleet_actors is not None else args.num_actors
+        if fleet < args.num_actors:
+            raise ValueError(f"--fleet-actors {fleet} is fewer than this machine's --num-actors {args.num_actors}")
+        share = fleet_share(args.fleet_steps_per_version, fleet, args.envs_per_actor * args.horizon)
         validate_run_id(args.run_id)
         ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
         if user is not None:
@@ -98,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
                          auth=args.auth, tls=args.tls, status_every_s=args.status_every,
-                         steps_per_version=args.steps_per_version, pace_patience_s=args.pace_patience,
+                         steps_per_version=share, pace_patience_s=args.pace_patience,
                          env_overrides=env_overrides(args))
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)

@@ -4,7 +4,7 @@ Life cycle: open a session (this process was started with spawn), declare the li
 token ``alive/<actor_id>``, fetch the latest weights from the learner's queryable (retrying
 while the learner is away), then loop: adopt newer weights from the publisher, collect one
 time horizon, publish each segment (BLOCK + RELIABLE), publish a status now and then.
-After ``steps_per_version`` env steps on one policy version it waits for the next
+After ``steps_per_version`` env steps (its share of the fleet's) on one policy version it waits for the next
 (`actors.pacing.VersionPacer`), so what it sends is still fresh when the learner reads it.
 While no learner is subscribed the actor waits instead of stepping, keeping its envs and
 episodes where they are; Zenoh reconnects by itself when the learner comes back.
@@ -34,10 +34,9 @@ class ActorOptions:
     tls: str | None = None      # YAML: root_ca, cert, key, mtls
     status_every_s: float = 5.0
     connect_check_s: float = 3.0  # say "no session with ..." after this long without a transport
-    # flow control (actors/pacing.py): env steps the whole fleet collects per policy version
-    # before waiting for the next (1.5 updates of the paper's buffer; 0: no limit), shared among
-    # the actors alive, and how long an actor waits at most
-    steps_per_version: int = 6144   # the fleet's: each actor takes its share (actors/pacing.py)
+    # flow control (actors/pacing.py): env steps this actor collects per policy version before
+    # waiting for the next (0: no limit), and how long it waits at most
+    steps_per_version: int = 6144   # this actor's share of the fleet's budget (actors/pacing.py)
     pace_patience_s: float = 30.0
     env_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -105,26 +104,15 @@ class Actor:
         from minesar.wire.security import zenoh_config
         from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
         from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
-        from actors.pacing import VersionPacer, fleet_share
-        from minesar.wire.topics import alive_sub_key, parse_actor_key
+        from actors.pacing import VersionPacer
         o = self.opts
         pacer = VersionPacer(o.steps_per_version, o.pace_patience_s)
-        fleet: set[str] = set()  # actors alive in this run (liveliness), this one included
-
-        def on_alive(sample) -> None:
-            import zenoh
-            try:
-                aid = parse_actor_key(str(sample.key_expr), o.run_id, kind="alive")
-            except ValueError:
-                return
-            (fleet.discard if sample.kind == zenoh.SampleKind.DELETE else fleet.add)(aid)
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
         session = open_session(zc)
         opened = time.monotonic()
         try:
             token = session.liveliness().declare_token(alive_key(o.run_id, o.actor_id))
             sub = session.declare_subscriber(weights_key(o.run_id), self._on_weights)
-            peers = session.liveliness().declare_subscriber(alive_sub_key(o.run_id), on_alive, history=True)
             pubs = {a: declare_publisher(session, traj_key(o.run_id, a, o.actor_id)) for a in ("uav", "ugv")}
             status_pub = declare_publisher(session, stats_key(o.run_id, o.actor_id), reliable=False)
             col = Collector(o.layout, num_envs=o.envs, stage=1, seed=o.seed, env_overrides=o.env_overrides)
@@ -155,7 +143,6 @@ class Actor:
                 if not pubs["uav"].matching_status.matching:
                     time.sleep(0.2)  # no learner listening: keep our place, do not step
                     continue
-                pacer.budget = fleet_share(o.steps_per_version, len(fleet | {o.actor_id}), o.envs * o.horizon)
                 if pacer.should_wait((self.version, col.stage), col.env_steps):
                     self.weights_arrived.wait(0.05)  # this version's budget is spent
                     self.weights_arrived.clear()
@@ -185,7 +172,6 @@ class Actor:
             try:
                 token.undeclare()  # type: ignore[possibly-undefined]
                 sub.undeclare()  # type: ignore[possibly-undefined]
-                peers.undeclare()  # type: ignore[possibly-undefined]
             except Exception:  # pragma: no cover
                 pass
             session.close()

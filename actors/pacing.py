@@ -9,8 +9,11 @@ steps on one policy version, until the learner's next weights come, keeps what i
 near what the learner will use. ``patience_s`` bounds the wait, so a lost weights message or
 a learner that needs more than this actor's budget cannot stall the fleet.
 
-The budget is the fleet's: each actor takes its share (`fleet_share`) of ``--steps-per-version``
-over the actors it sees alive (their liveliness tokens). When actors outpace the learner, a
+The budget is the fleet's: each actor takes its share (`fleet_share`) of
+``--fleet-steps-per-version`` over ``--fleet-actors`` (default: the actors its launcher starts;
+give the run's total when actors on several machines feed one learner). Counting the actors
+alive from their liveliness tokens does not work: peers see only the learner's, not each
+other's (tried in the 10-minute soak: every actor counted itself alone). When actors outpace the learner, a
 fleet budget of k updates per version has 1 - 1/k of what it sends dropped as stale (the soak
 with k = 2, two actors at one update each: 50 %); k = 1 would serialise collection and updates
 and starve the learner whenever some of a version's data is lost (a killed actor). The default
@@ -21,6 +24,10 @@ from __future__ import annotations
 
 import time
 from typing import Callable, Hashable
+
+
+# 1.5 updates of the paper's buffer (4096 samples per agent) for the whole fleet
+FLEET_STEPS_PER_VERSION = 6144
 
 
 def fleet_share(total: int, actors: int, granularity: int) -> int:

@@ -77,8 +77,11 @@ def test_the_fleet_shares_one_budget_and_no_actor_goes_below_one_collect():
 
 
 def test_cli_flags_and_refusals(capsys):
-    args = build_parser().parse_args(["--run-id", "r", "--steps-per-version", "2048", "--pace-patience", "5"])
-    assert (args.steps_per_version, args.pace_patience) == (2048, 5.0)
-    assert build_parser().parse_args(["--run-id", "r"]).steps_per_version == 6144
-    assert main(["--run-id", "r", "--steps-per-version", "-1"]) == 2
-    assert "--steps-per-version" in capsys.readouterr().err
+    args = build_parser().parse_args(["--run-id", "r", "--fleet-steps-per-version", "2048", "--pace-patience", "5",
+                                      "--fleet-actors", "4"])
+    assert (args.fleet_steps_per_version, args.pace_patience, args.fleet_actors) == (2048, 5.0, 4)
+    assert build_parser().parse_args(["--run-id", "r"]).fleet_steps_per_version == 6144
+    assert main(["--run-id", "r", "--fleet-steps-per-version", "-1"]) == 2
+    assert "--fleet-steps-per-version" in capsys.readouterr().err
+    assert main(["--run-id", "r", "--num-actors", "3", "--fleet-actors", "2"]) == 2
+    assert "fewer than this machine's --num-actors 3" in capsys.readouterr().err
