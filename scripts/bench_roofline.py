@@ -39,6 +39,7 @@ import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from bench_learner import collect_batches  # noqa: E402
+from report_out import emit_report  # noqa: E402
 from learner.config import load_config  # noqa: E402
 from learner.ppo import AgentTrainer  # noqa: E402
 from minesar.collector import Collector  # noqa: E402
@@ -133,11 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                  f"at most {2e6 / (us + learner_us):,.0f} env steps/s as measured, "
                  f"{2e6 / (us + flop_uav / peak * 1e6):,.0f} at 100 % of the matmul peak")
     lines.append(f"total {time.perf_counter() - t_all:.0f} s; load avg {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    report = "\n".join(lines)
-    print(report)
-    if args.out:
-        Path(args.out).write_text(report + "\n")
-    return 0
+    return emit_report(lines, args.out)
 
 
 if __name__ == "__main__":

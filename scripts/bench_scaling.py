@@ -38,6 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
+from report_out import emit_report  # noqa: E402
+
 PY = sys.executable
 RUN = "scale"
 
@@ -218,11 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         for w in (1, 2):
             lines.append(f"   in-process, {w} worker(s)          {loc[w]:9.0f}   x{loc[w] / base:.2f} of Zenoh {counts[0]}")
     lines.append(f"load avg at end {_load()}")
-    report = "\n".join(lines)
-    print(report)
-    if args.out:
-        Path(args.out).write_text(report + "\n")
-    return 0
+    return emit_report(lines, args.out)
 
 
 if __name__ == "__main__":

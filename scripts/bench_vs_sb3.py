@@ -50,6 +50,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+from report_out import emit_report  # noqa: E402
+
 PY = sys.executable
 WINDOW = 4096  # samples per update (paper.yaml buffer_size): the arrival-rate window of both systems
 MIN_EPISODES = 10  # a window with fewer finished episodes does not count for "80 % arrival"
@@ -293,11 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     lines.append("env steps/s: whole budget, startup included; steady: between the first and last 4096-step "
                  "window (startup excluded)")
     lines.append("x SB3 for time: SB3's time / this system's (above 1 = sooner). Load avg at end " + _load())
-    report = "\n".join(lines)
-    print(report)
-    if args.out:
-        Path(args.out).write_text(report + "\n")
-    return 0
+    return emit_report(lines, args.out)
 
 
 if __name__ == "__main__":
