@@ -36,7 +36,7 @@ class ActorOptions:
     connect_check_s: float = 3.0  # say "no session with ..." after this long without a transport
     # flow control (actors/pacing.py): env steps this actor collects per policy version before
     # waiting for the next (0: no limit), and how long it waits at most
-    steps_per_version: int = 6144   # this actor's share of the fleet's budget (actors/pacing.py)
+    steps_per_version: int = 6144   # this actor's share of the fleet's budget
     pace_patience_s: float = 30.0
     env_overrides: dict[str, Any] = field(default_factory=dict)
 
