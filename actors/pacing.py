@@ -1,4 +1,4 @@
-"""Flow control for actors: the fleet collects about one update's worth per policy version.
+"""Flow control for actors: the fleet collects about 1.5 updates' worth per policy version.
 
 Why: Zenoh's BLOCK congestion control only holds an actor once every buffer between it and
 the learner is full, and on one machine those buffers (the publisher's queue, the loopback
@@ -13,9 +13,10 @@ The budget is the fleet's: each actor takes its share (`fleet_share`) of
 ``--fleet-steps-per-version`` over ``--fleet-actors`` (default: the actors its launcher starts;
 give the run's total when actors on several machines feed one learner). Counting the actors
 alive from their liveliness tokens does not work: peers see only the learner's, not each
-other's (tried in the 10-minute soak: every actor counted itself alone). When actors outpace the learner, a
-fleet budget of k updates per version has 1 - 1/k of what it sends dropped as stale (the soak
-with k = 2, two actors at one update each: 50 %); k = 1 would serialise collection and updates
+other's (tried in the 10-minute soak-v6: every actor counted itself alone, 58 % stale). When
+actors outpace the learner, a fleet budget of k updates per version has up to 1 - 1/k of what
+it sends dropped as stale (soak-v5, two actors at one update each, k = 2: 36.7 % over 30 min;
+soak-v7, this default: 32.1 % over 10 min); k = 1 would serialise collection and updates
 and starve the learner whenever some of a version's data is lost (a killed actor). The default
 is k = 1.5 with the paper's buffer (6144 env steps): at most a third stale, and a third of a
 version's data can be lost before the learner waits for the actors' patience.
