@@ -15,7 +15,6 @@ count minus the fallback's); when none is readable, one ``ValueError`` line list
 """
 from __future__ import annotations
 
-import json
 import logging
 import random
 from pathlib import Path
@@ -27,6 +26,7 @@ import torch
 from learner.config import TrainerConfig, config_to_dict
 from learner.ppo import AgentTrainer
 from learner.stage import StageController
+from minesar.metrics import MetricsError, read_rows
 from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, to_safe
 
 CHECKPOINT_FORMAT_VERSION = 1
@@ -109,13 +109,15 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def last_metrics_env_steps(metrics_path: str | Path) -> int | None:
-    """``env_steps`` of the last readable line of a metrics.jsonl (None if there is none)."""
-    p = Path(metrics_path)
-    if not p.is_file():
+    """``env_steps`` of the last whole row of a metrics.jsonl (None if there is none or the file
+    is damaged: it only words the warning of a resume that fell back)."""
+    try:
+        rows = read_rows(metrics_path)
+    except (MetricsError, OSError):
         return None
-    for line in reversed(p.read_text(errors="replace").splitlines()):
+    for row in reversed(rows):
         try:
-            return int(json.loads(line)["env_steps"])
+            return int(row["env_steps"])
         except (ValueError, KeyError, TypeError):
             continue
     return None

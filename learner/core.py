@@ -12,7 +12,6 @@ while the UAV may stop early at the victim). The stage controller counts UAV ste
 """
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections import defaultdict
@@ -29,6 +28,7 @@ from learner.ppo import AgentTrainer
 from learner.stage import StageController
 from learner.memtrace import MemoryTrace
 from learner.tensorboard import TensorBoardLog
+from minesar.metrics import append_row
 from minesar.nn.policy import save_policy
 from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment
 from minesar.sim.spec import AGENTS
@@ -243,8 +243,7 @@ class LearnerCore:
         self.per_actor = defaultdict(int)
         self._last_update_t = now
         self._last_update_steps = self.env_steps
-        with open(self.metrics_path, "a") as f:
-            f.write(json.dumps(_jsonable(m)) + "\n")
+        append_row(self.metrics_path, m)
         self.tb.write(m, self.env_steps)  # a view of the same line; metrics.jsonl is the record
         self.save_checkpoint()
         self.memtrace.tick(self.counters["updates"])
@@ -301,16 +300,3 @@ def check_device(device: str | torch.device) -> torch.device:
     elif dev.type != "cpu":
         raise ValueError(f"--device {device}: only cpu and cuda[:N] are supported")
     return dev
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x

@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import signal
 import socket
@@ -28,6 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from minesar.metrics import read_rows  # noqa: E402
 PY = sys.executable
 
 
@@ -39,7 +39,7 @@ def free_port() -> int:
 
 def rate_from_metrics(path: Path, skip_s: float) -> tuple[float, int]:
     """Samples ingested per second after the first ``skip_s`` seconds (start-up excluded)."""
-    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    rows = read_rows(path, missing_ok=False)
     rows = [r for r in rows if r["wall_s"] >= skip_s]
     if len(rows) < 2:
         return float("nan"), 0

@@ -20,7 +20,6 @@ the most an idle machine could reach. Printed: each run, the medians, the ratios
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -31,6 +30,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+from minesar.metrics import read_rows
 PY = sys.executable
 
 
@@ -76,7 +76,7 @@ def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict
         time.sleep(0.25)
     if proc.wait(timeout=seconds + 180) != 0:
         raise RuntimeError(f"{tree}: learner exited with {proc.returncode}")
-    all_rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    all_rows = read_rows(run_dir / "metrics.jsonl", missing_ok=False)
     rows = [r for r in all_rows if r["wall_s"] >= 0.2 * seconds]
     if len(rows) < 2 or len(samples) < 2:
         return {"rate": float("nan"), "update_s": float("nan"), "cpu_us": float("nan")}

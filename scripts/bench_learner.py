@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import tempfile
@@ -35,6 +34,7 @@ import time
 from typing import Any, Callable
 
 import numpy as np
+from minesar.metrics import read_rows
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -212,7 +212,7 @@ def bench_local(cfg: TrainerConfig, layout: str, num_envs: int, workers: int, ma
         t0 = time.perf_counter()
         trainer.run(max_wall_s=600)
         total = time.perf_counter() - t0
-        lines = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl")).read().splitlines() if x.strip()]
+        lines = read_rows(os.path.join(run_dir, "metrics.jsonl"))
 
     if not lines:
         print("local run: no update happened (max_steps below one buffer?)")

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import shutil
 import signal
@@ -39,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 from report_out import emit_report  # noqa: E402
+from minesar.metrics import read_rows  # noqa: E402
 
 PY = sys.executable
 RUN = "scale"
@@ -137,7 +137,7 @@ def ingest_capacity(flooders: int, seconds: float, updates: bool) -> dict[str, f
 
 # ------------------------------------------------------------------------------------------ 2. table
 def _rate(metrics: Path, skip_s: float) -> float:
-    rows = [json.loads(x) for x in metrics.read_text().splitlines() if x.strip()]
+    rows = read_rows(metrics, missing_ok=False)
     rows = [r for r in rows if r["wall_s"] >= skip_s]
     if len(rows) < 2:
         return float("nan")

@@ -34,7 +34,6 @@ Needs the optional extra: ``pip install -e '.[bench]'`` (scripts/setup_env.sh in
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import signal
@@ -52,6 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 from report_out import emit_report  # noqa: E402
+from minesar.metrics import read_rows  # noqa: E402
 
 PY = sys.executable
 WINDOW = 4096  # samples per update (paper.yaml buffer_size): the arrival-rate window of both systems
@@ -157,13 +157,8 @@ def run_sb3(layout: str, envs: int, seconds: float, seed: int, cfg: Any) -> dict
 
 # ------------------------------------------------------------------------------------------ MineSAR
 def _rows(metrics: Path) -> list[dict[str, float]]:
-    rows = []
-    for line in metrics.read_text().splitlines():
-        if line.strip():
-            m = json.loads(line)
-            rows.append({"env_steps": m["env_steps"], "wall_s": m["wall_s"], "episodes": m.get("uav/episodes", 0),
-                         "arrival_rate": m.get("uav/arrival_rate")})
-    return rows
+    return [{"env_steps": m["env_steps"], "wall_s": m["wall_s"], "episodes": m.get("uav/episodes", 0),
+             "arrival_rate": m.get("uav/arrival_rate")} for m in read_rows(metrics, missing_ok=False)]
 
 
 def _minesar_result(run: Path, wall: float) -> dict[str, Any]:

@@ -11,16 +11,15 @@ arrival rate in a second panel.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+from minesar.metrics import read_rows
 
 
 def load(run: Path, agent: str) -> dict[str, np.ndarray]:
-    f = run / "metrics.jsonl" if run.is_dir() else run
-    rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+    rows = read_rows(run, missing_ok=False)
     keep = [r for r in rows if r.get(f"{agent}/episodes")]
     return {
         "steps": np.array([r["env_steps"] for r in keep], float),

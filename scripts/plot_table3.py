@@ -22,7 +22,6 @@ Metrics rows need ``env_steps``, ``wall_s``, ``AGENT/episodes`` and ``AGENT/mean
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -32,19 +31,14 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from table3_protocol import METHODS, WORLDS, parse_run_name  # noqa: E402
+from minesar.metrics import read_rows  # noqa: E402
 
 COLORS = {"icm": "#e377c2", "noicm": "black", "sac": "tab:orange", "single": "tab:blue"}  # paper: pink ICM, black PPO2
 
 
 def load_curve(path: Path, agent: str, smooth: int) -> dict[str, Any] | None:
     """Smoothed episode-return curve of ``agent`` from a metrics.jsonl; None if it has no episodes."""
-    rows = []
-    for line in path.read_text().splitlines():
-        if line.strip():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
+    rows = read_rows(path, missing_ok=False)
     keep = [r for r in rows if r.get(f"{agent}/episodes") and r.get(f"{agent}/mean_return") is not None]
     if not keep:
         return None

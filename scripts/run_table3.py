@@ -40,6 +40,7 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+from minesar.metrics import read_rows
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -56,19 +57,6 @@ def _log(out: Path, cmd: list[str], dry: bool) -> None:
     if not dry:
         with (out / "commands.log").open("a") as fh:
             fh.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {line}\n")
-
-
-def _metrics_rows(path: Path) -> list[dict[str, Any]]:
-    if not path.is_file():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        if line.strip():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:  # a line cut by a kill
-                pass
-    return rows
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -107,7 +95,7 @@ def do_train(args: argparse.Namespace, out: Path, method: str, world: str, seed:
     m = METHODS[method]
     minutes, resume = args.minutes, False
     if m.kind == "learner" and (run_dir / "checkpoints" / "latest.pt").is_file():
-        done_s = summarise(_metrics_rows(run_dir / "metrics.jsonl"))["wall_s"]
+        done_s = summarise(read_rows(run_dir / "metrics.jsonl"))["wall_s"]
         minutes = args.minutes - done_s / 60.0
         resume = True
         print(f"[resume] {name}: {done_s:.0f} s done, {max(minutes, 0) * 60:.0f} s of the budget left")
@@ -124,7 +112,7 @@ def do_train(args: argparse.Namespace, out: Path, method: str, world: str, seed:
     if rc != 0:
         print(f"[fail] {name}: exit {rc}, see {run_dir / 'table3-train.log'}", file=sys.stderr)
         return False
-    rows = _metrics_rows(run_dir / "metrics.jsonl")
+    rows = read_rows(run_dir / "metrics.jsonl")
     if not rows:
         print(f"[fail] {name}: no metrics in {run_dir}", file=sys.stderr)
         return False

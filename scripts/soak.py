@@ -23,7 +23,6 @@ dropped and actor deaths that were not ours. Exit status 1 when a check fails.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import socket
@@ -35,6 +34,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from minesar.metrics import read_rows  # noqa: E402
 
 
 # ------------------------------------------------------------------ processes
@@ -82,16 +82,7 @@ def slope(points: list[tuple[float, float]]) -> float:
 
 
 def metrics(run_dir: Path) -> list[dict]:
-    f = run_dir / "metrics.jsonl"
-    if not f.is_file():
-        return []
-    out = []
-    for line in f.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except ValueError:
-            pass
-    return out
+    return read_rows(run_dir / "metrics.jsonl")
 
 
 def launch(args: argparse.Namespace, log: Path, resume: bool) -> subprocess.Popen:

@@ -47,6 +47,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from minesar.metrics import append_row  # noqa: E402
 
 WINDOW = 4096          # env steps per metrics row (configs/paper.yaml buffer_size: one PPO update)
 REWARD_SCALE = 0.001   # configs/paper.yaml reward_scale
@@ -112,7 +113,8 @@ def train(args: argparse.Namespace) -> int:
                 device="cpu", verbose=0)
     budget_s = args.max_minutes * 60 if args.max_minutes else float("inf")
     max_steps = args.max_steps or 10**12
-    metrics = (run / "metrics.jsonl").open("w")
+    metrics = run / "metrics.jsonl"
+    metrics.unlink(missing_ok=True)  # a new run, as the learner's: rows are appended
 
     class Recorder(BaseCallback):
         """One metrics row per WINDOW env steps; stops at the wall-clock or step budget."""
@@ -153,8 +155,7 @@ def train(args: argparse.Namespace) -> int:
                 "uav/timeout_rate": self.tout / k if k else None, "uav/success_rate": self.arr / k if k else None,
                 "ugv/episodes": 0, "ugv/mean_return": None, "ugv/arrival_rate": None,
             }
-            metrics.write(json.dumps(row) + "\n")
-            metrics.flush()
+            append_row(metrics, row)
             self.rows += 1
             if not args.quiet:
                 ar = "-" if row["uav/arrival_rate"] is None else f"{row['uav/arrival_rate']:.0%}"
@@ -167,8 +168,6 @@ def train(args: argparse.Namespace) -> int:
         model.learn(total_timesteps=max_steps, callback=Recorder())
     except KeyboardInterrupt:
         print("interrupted: saving the model", file=sys.stderr)
-    finally:
-        metrics.close()
     model.save(run / MODEL_FILE)
     venv.save(str(run / NORM_FILE))
     venv.close()
