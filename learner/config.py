@@ -76,7 +76,7 @@ class TrainerConfig:
     agents: dict[str, AgentConfig] = field(default_factory=lambda: default_agents())
     max_steps: int = _p(10_000_000, 1, None)  # env steps over which schedules decay; training stops there
     # a budget below max_steps: training stops here, the schedules still decay over max_steps (a
-    # wall-clock-like cut of the paper's run, as scripts/run_table3.py uses). 0: stop at max_steps.
+    # wall-clock-like cut of the paper's run, as experiments.run_table3 uses). 0: stop at max_steps.
     stop_at_steps: int = _p(0, 0, None)
     # reward_scale multiplies BOTH reward signals (extrinsic after its strength, intrinsic)
     # before GAE and value learning. The paper's rewards are O(10^4) and unnormalised

@@ -162,7 +162,7 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
              randomize_mine: bool | dict = False) -> dict[str, Any]:
     """``vehicle_scale``: None, the nominal vehicle; k, every episode draws a vehicle from the
     training ranges of `VehicleRandomization` widened k times (1: what --randomize-vehicle trains on).
-    ``vehicle``: any `VehicleRandomization` as a dict instead (scripts/dr_falloff.py varies one range)."""
+    ``vehicle``: any `VehicleRandomization` as a dict instead (experiments.dr_falloff varies one range)."""
     if vehicle is not None and vehicle_scale is not None:
         raise ValueError("evaluate: give vehicle_scale or vehicle, not both")
     if vehicle is not None:

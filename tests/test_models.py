@@ -39,9 +39,8 @@ def test_eval_cli_on_a_shipped_model() -> None:
 
 
 def test_readme_models_table_is_generated() -> None:
-    """The README's models table is what scripts/models_table.py makes of the committed JSON."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import models_table
+    """The README's models table is what experiments.models_table makes of the committed JSON."""
+    import experiments.models_table as models_table
     readme = (ROOT / "README.md").read_text()
     block = readme.split(models_table.BEGIN, 1)[1].split(models_table.END, 1)[0]
     assert block.strip() == models_table.table(ROOT).strip()

@@ -47,10 +47,7 @@ def test_randomisations_are_exclusive():
 
 
 def test_range_overrides_move_one_field_outside_training():
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    from dr_falloff import mine_ranges_for
+    from experiments.dr_falloff import mine_ranges_for
     assert mine_ranges_for("width", 0) == {}
     assert mine_ranges_for("width", 2) == {"width": (17.0, 19.0)}       # (7, 15): d = 2
     env = make_env("original", stage=1, randomize_mine=mine_ranges_for("width", 2))

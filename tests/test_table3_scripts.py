@@ -1,24 +1,17 @@
-"""Table III tooling on synthetic result files: scripts/table3.py computes means and spreads over
+"""Table III tooling on synthetic result files: experiments.table3 computes means and spreads over
 seeds from the eval JSONs alone and rewrites only the README's marker block; run_table3.py plans
 the protocol and skips what exists; train_sac.py says clearly when SB3 is missing; the figure
 scripts draw from metrics files. All fast: no training, no evaluation."""
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 import pytest
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _load(name: str):
-    sys.path.insert(0, str(SCRIPTS))
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(mod)
-    return mod
+import experiments.plot_table3 as plot_table3
+import experiments.run_table3 as run_table3
+import experiments.table3 as table3
+import experiments.train_sac as train_sac
 
 
 def _eval(folder: Path, run: str, layout: str, stage: int, success: float, n: int = 1000) -> None:
@@ -56,7 +49,7 @@ def results(tmp_path):
 
 
 def test_table3_means_and_spreads(results):
-    t3 = _load("table3")
+    t3 = table3
     res = t3.load_results(results)
     c = t3.cell(res, "icm", "original", "original", 2)
     assert c.n == 3 and c.mean == pytest.approx(0.95) and (c.lo, c.hi) == (0.90, 1.0)
@@ -72,7 +65,7 @@ def test_table3_means_and_spreads(results):
 
 
 def test_table3_markdown_and_readme_block(results, tmp_path):
-    t3 = _load("table3")
+    t3 = table3
     readme = tmp_path / "README.md"
     readme.write_text(f"# X\nbefore\n{t3.BEGIN}\nold table\n{t3.END}\nafter\n")
     out = tmp_path / "table3.md"
@@ -91,7 +84,7 @@ def test_table3_markdown_and_readme_block(results, tmp_path):
 
 
 def test_table3_refuses_missing_markers_and_bad_json(results, tmp_path):
-    t3 = _load("table3")
+    t3 = table3
     bare = tmp_path / "R.md"
     bare.write_text("no markers")
     assert t3.main(["--results", str(results), "--out", str(tmp_path / "o.md"), "--readme", str(bare)]) == 2
@@ -100,7 +93,7 @@ def test_table3_refuses_missing_markers_and_bad_json(results, tmp_path):
 
 
 def test_run_table3_plan_and_resume_skips(tmp_path, capsys):
-    rt = _load("run_table3")
+    rt = run_table3
     args = rt.build_parser().parse_args([])
     plan = rt.plan(args)
     assert len(plan) == 2 * (3 + 3 + 1 + 1)
@@ -122,7 +115,7 @@ def test_run_table3_plan_and_resume_skips(tmp_path, capsys):
 
 
 def test_run_table3_summarise_metrics():
-    rt = _load("run_table3")
+    rt = run_table3
     rows = [{"env_steps": 10, "wall_s": 1.0, "stage": 1}, {"env_steps": 20, "wall_s": 2.0, "stage": 2},
             {"env_steps": 30, "wall_s": 3.0, "stage": 2}]
     s = rt.summarise(rows)
@@ -131,7 +124,7 @@ def test_run_table3_summarise_metrics():
 
 
 def test_train_sac_says_when_sb3_is_missing(monkeypatch, capsys):
-    sac = _load("train_sac")
+    sac = train_sac
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)   # import fails as if not installed
     with pytest.raises(SystemExit) as e:
         sac.require_sb3()
@@ -151,7 +144,7 @@ def _metrics(path: Path, n: int, stage2_from: int | None, ret0: float, ugv: bool
 
 
 def test_plot_table3_bands_and_figures(tmp_path):
-    pt = _load("plot_table3")
+    pt = plot_table3
     d = tmp_path / "t3"
     d.mkdir()
     _metrics(d / "icm-original-s0.metrics.jsonl", 30, 20, 0.0)

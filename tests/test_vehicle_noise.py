@@ -133,7 +133,7 @@ def test_scaled_ranges_and_validation():
 
 def test_falloff_script_writes_points_and_a_plot(tmp_path):
     out = tmp_path / "fo"
-    r = subprocess.run([sys.executable, "scripts/dr_falloff.py", "--checkpoint", "models/mine-v1", "--layout", "original",
+    r = subprocess.run([sys.executable, "-m", "experiments.dr_falloff", "--checkpoint", "models/mine-v1", "--layout", "original",
                         "--scales", "0,4", "--factors", "all,latency_steps", "--episodes", "4", "--workers", "1",
                         "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -143,6 +143,6 @@ def test_falloff_script_writes_points_and_a_plot(tmp_path):
     lat4 = res["points"][3]["vehicle_randomization"]
     assert lat4["latency_steps"] == 8 and lat4["lidar_noise_m"] == 0.0
     assert out.with_suffix(".png").stat().st_size > 5000
-    bad = subprocess.run([sys.executable, "scripts/dr_falloff.py", "--checkpoint", "models/mine-v1", "--factors", "wind"],
+    bad = subprocess.run([sys.executable, "-m", "experiments.dr_falloff", "--checkpoint", "models/mine-v1", "--factors", "wind"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "error:" in bad.stderr

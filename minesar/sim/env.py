@@ -110,7 +110,7 @@ class MineEnv(ParallelEnv):
         self.use_mavlink = mavlink
         self.randomize_layout = randomize_layout
         self.randomize_obstacles = randomize_obstacles
-        if isinstance(randomize_mine, dict):  # range overrides for random_mine (scripts/dr_falloff.py)
+        if isinstance(randomize_mine, dict):  # range overrides for random_mine (experiments.dr_falloff)
             unknown = set(randomize_mine) - set(MINE_RANGES)
             if unknown:
                 raise ValueError(f"randomize_mine: unknown ranges {sorted(unknown)}; known {sorted(MINE_RANGES)}")

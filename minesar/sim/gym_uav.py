@@ -1,7 +1,7 @@
 """The stage-1 task (the UAV searches for the victim and flies to it; the UGV stands still)
 as a single-agent Gymnasium env.
 
-Why: baselines from other libraries (Stable-Baselines3 PPO in ``scripts/bench_vs_sb3.py``,
+Why: baselines from other libraries (Stable-Baselines3 PPO in ``experiments.bench_vs_sb3``,
 SAC later) consume ``gymnasium.Env``. This wrapper is the same ``MineEnv`` in stage 1 that
 MineSAR's collectors step, so both sides train on one task: same observation vector
 (``minesar.sim.spec.UAV_OBS_FIELDS``), same action box [-1, 1]^4 (clipped by the env,

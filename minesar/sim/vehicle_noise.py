@@ -8,7 +8,7 @@ mass is the nominal one times the drawn factor while its commands still assume t
 mass (hover thrust off by the same factor, as with a battery or payload the autopilot does
 not know about); its rate loop lags by the drawn time constant; its commands take effect the
 drawn number of control steps late. ``scaled(k)`` widens every range by k, for the fall-off
-curves of ``scripts/dr_falloff.py`` (k > 1 is outside what training saw).
+curves of ``experiments.dr_falloff`` (k > 1 is outside what training saw).
 
 Pure numpy: ``minesar.sim`` knows nothing of torch or zenoh.
 """

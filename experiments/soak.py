@@ -1,6 +1,6 @@
 """Soak: launch_local.sh for a long while under faults, then a report (run by scripts/soak.sh).
 
-    python scripts/soak.py [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2]
+    python -m experiments.soak [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2]
                            [--envs-per-actor 8] [--run-id NAME] [--port 7467]
 
 Faults, on a schedule from the start:
@@ -32,12 +32,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from minesar.metrics import read_rows  # noqa: E402
+from minesar.metrics import read_rows
 
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # ------------------------------------------------------------------ processes
+
+
 def children(pid: int) -> list[Any]:
     import psutil
     try:

@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Distributed samples/s against the in-process driver, and the wire's cost, in one run.
 
 1. Samples per second reaching the learner (the real training loop, updates included):
@@ -8,7 +7,7 @@
    its raw arrays, against encode_segment + decode_segment (validation), against the full
    path through Zenoh on loopback (publish, deliver, decode).
 
-    .venv/bin/python scripts/bench_distributed.py [--envs 8] [--seconds 40] [--config configs/paper.yaml]
+    .venv/bin/python -m experiments.bench_distributed [--envs 8] [--seconds 40] [--config configs/paper.yaml]
 """
 from __future__ import annotations
 
@@ -25,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from minesar.metrics import read_rows
+
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from minesar.metrics import read_rows  # noqa: E402
 PY = sys.executable
 
 

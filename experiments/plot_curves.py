@@ -1,7 +1,6 @@
-#!/usr/bin/env python
 """Reward curves from metrics.jsonl files (the paper's Fig. 4: with vs without ICM).
 
-    .venv/bin/python scripts/plot_curves.py --run runs/icm:"PPO2-ICM" --run runs/noicm:"PPO2" \
+    .venv/bin/python -m experiments.plot_curves --run runs/icm:"PPO2-ICM" --run runs/noicm:"PPO2" \
         --out docs/results/stage1_curves.png [--agent uav] [--smooth 10]
 
 Each --run is RUN_DIR[:LABEL]; the x axis is env steps, the y axis the mean return of the
@@ -15,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 from minesar.metrics import read_rows
 
 

@@ -1,14 +1,13 @@
-#!/usr/bin/env python
 """SAC on the stage-1 UAV task: the paper's third row of Table III (SAC, UAV only, stage 1).
 
-    .venv/bin/python scripts/train_sac.py --layout original --seed 0 --max-minutes 6 --run-id sac-original-s0
-    .venv/bin/python scripts/train_sac.py --eval-only --run-id sac-original-s0 --layout complex \\
+    .venv/bin/python -m experiments.train_sac --layout original --seed 0 --max-minutes 6 --run-id sac-original-s0
+    .venv/bin/python -m experiments.train_sac --eval-only --run-id sac-original-s0 --layout complex \\
         --episodes 1000 --workers 2 --eval-seed 0 --json docs/results/table3/sac-original-s0.complex.stage1.json
 
 Which implementation and why: Stable-Baselines3's ``SAC`` (twin Q critics, target networks,
 automatic entropy temperature, tanh-squashed Gaussian policy). It is well kept and widely
 used, so a SAC row cannot be blamed on a home-grown bug, and it consumes the same Gymnasium
-wrapper of the task that ``scripts/bench_vs_sb3.py`` already trains SB3 PPO on
+wrapper of the task that ``experiments.bench_vs_sb3`` already trains SB3 PPO on
 (``minesar.sim.gym_uav.UAVSearchEnv``, id ``MineSAR/UAVSearch-v0``): ``MineEnv(stage=1)``,
 the same observation, action box, MAVLink command path, reward in paper units and episode
 ends that MineSAR's PPO2-ICM trains on. The paper gives no SAC hyperparameters, so SB3's
@@ -22,7 +21,7 @@ that is ~50-100 env steps/s against PPO2's ~3000: at equal wall clock SAC sees ~
 steps (the paper: "five times slower than PPO2 for the same number of steps").
 
 Outputs in ``RUNS_DIR/RUN_ID/``: ``metrics.jsonl`` (one row per 4096 env steps, MineSAR's
-PPO update size, with the keys ``scripts/plot_curves.py`` and ``scripts/plot_table3.py`` read:
+PPO update size, with the keys ``experiments.plot_curves`` and ``experiments.plot_table3`` read:
 ``env_steps``, ``wall_s``, ``stage`` (1), ``uav/episodes``, ``uav/mean_return`` (paper units),
 ``uav/arrival_rate``, ``uav/collision_rate``, ``uav/timeout_rate``), ``sac.zip`` (the SB3
 model), ``vecnormalize.pkl`` (observation statistics) and ``config.json`` (arguments,
@@ -45,9 +44,10 @@ from typing import Any
 
 import numpy as np
 
+from minesar.metrics import append_row
+
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from minesar.metrics import append_row  # noqa: E402
 
 WINDOW = 4096          # env steps per metrics row (configs/paper.yaml buffer_size: one PPO update)
 REWARD_SCALE = 0.001   # configs/paper.yaml reward_scale
@@ -59,7 +59,7 @@ def require_sb3() -> None:
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
-        print("error: scripts/train_sac.py needs stable-baselines3, the optional extra 'bench': "
+        print("error: experiments.train_sac needs stable-baselines3, the optional extra 'bench': "
               "pip install -e '.[bench]' (or run scripts/setup_env.sh)", file=sys.stderr)
         raise SystemExit(2)
 

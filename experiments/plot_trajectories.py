@@ -1,9 +1,8 @@
-#!/usr/bin/env python
 """The paper's Fig. 6: trajectories of a trained UAV + UGV pair, on `original` and `complex`,
 plus an animated GIF of one episode.
 
-    .venv/bin/python scripts/plot_trajectories.py --checkpoint models/mine-v1
-    .venv/bin/python scripts/plot_trajectories.py --checkpoint runs/t3-icm-original-s0 \\
+    .venv/bin/python -m experiments.plot_trajectories --checkpoint models/mine-v1
+    .venv/bin/python -m experiments.plot_trajectories --checkpoint runs/t3-icm-original-s0 \\
         --layouts original,complex --seed 0 --out docs/results/fig6_trajectories.png --gif docs/results/fig6_episode.gif
 
 One panel per (layout, victim branch): the pair's deterministic episode with the victim forced
@@ -24,8 +23,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def run_episode(policies: dict, stage: int, layout: str, seed: int, branch: int) -> dict[str, Any]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 class Method:
     key: str
     label: str                 # the row name in Table III
-    kind: str                  # "learner" (python -m learner --local) or "sac" (scripts/train_sac.py)
+    kind: str                  # "learner" (python -m learner --local) or "sac" (experiments.train_sac)
     flags: tuple[str, ...]     # extra learner flags
     stages: tuple[int, ...]    # evaluations: 1 = UAV alone, 2 = the two-agent task
     default_seeds: int

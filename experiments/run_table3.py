@@ -1,19 +1,18 @@
-#!/usr/bin/env python
 """Run the whole Table III protocol: every method on every world with seeds, equal wall-clock
 budget per run, then 1000-episode deterministic evaluations on the world trained on and on its
 complex counterpart; results (eval JSONs, metrics, run summaries) land in docs/results/table3/.
 
-    .venv/bin/python scripts/run_table3.py                       # the full protocol (hours)
-    .venv/bin/python scripts/run_table3.py --minutes 10 --worlds original,hard --methods icm,noicm,sac,single
-    .venv/bin/python scripts/run_table3.py --dry-run             # print the commands, run nothing
-    .venv/bin/python scripts/run_table3.py --minutes 0.3 --episodes 20 --out /tmp/t3/out --runs-dir /tmp/t3/runs  # smoke
+    .venv/bin/python -m experiments.run_table3                       # the full protocol (hours)
+    .venv/bin/python -m experiments.run_table3 --minutes 10 --worlds original,hard --methods icm,noicm,sac,single
+    .venv/bin/python -m experiments.run_table3 --dry-run             # print the commands, run nothing
+    .venv/bin/python -m experiments.run_table3 --minutes 0.3 --episodes 20 --out /tmp/t3/out --runs-dir /tmp/t3/runs  # smoke
 
-Methods (``scripts/table3_protocol.py``): ``icm`` PPO2-ICM with Algorithm 1
+Methods (``experiments.table3_protocol``): ``icm`` PPO2-ICM with Algorithm 1
 (``python -m learner --local ...``), ``noicm`` the same with ``--no-curiosity``, ``sac``
-(``scripts/train_sac.py``, stage 1 only as in the paper), ``single`` simultaneous training
+(``experiments.train_sac``, stage 1 only as in the paper), ``single`` simultaneous training
 (``--single-stage``). Seeds: 3 for icm and noicm, 1 for sac and single by default. Every run
 gets the same ``--minutes`` of wall clock on this machine (the equal budget; env steps differ
-by method and are reported by scripts/table3.py). Evaluations: ``python -m minesar.eval
+by method and are reported by experiments.table3). Evaluations: ``python -m minesar.eval
 --checkpoint runs/RUN --layout L --stage K --episodes N --workers 2 --seed 0``; stage 1 (the UAV
 alone: its arrival, the quantity Fig. 4 and the paper's SAC and PPO2 rows are about) for every
 run, stage 2 (the task: the UGV reaches the victim, Table III's measure) for every run with a
@@ -40,12 +39,12 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from experiments.table3_protocol import COUNTERPART, METHODS, eval_name, metrics_name, run_name, summary_name
 from minesar.metrics import read_rows
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-from table3_protocol import COUNTERPART, METHODS, eval_name, metrics_name, run_name, summary_name  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
 
 PY = sys.executable
 
@@ -73,7 +72,7 @@ def train_cmd(args: argparse.Namespace, method: str, world: str, seed: int, run_
               minutes: float, resume: bool) -> list[str]:
     m = METHODS[method]
     if m.kind == "sac":
-        return [PY, str(HERE / "train_sac.py"), "--layout", world, "--seed", str(seed), "--max-minutes",
+        return [PY, "-m", "experiments.train_sac", "--layout", world, "--seed", str(seed), "--max-minutes",
                 f"{minutes:.4g}", "--run-id", run_id, "--runs-dir", args.runs_dir, "--quiet", "--force"]
     cmd = [PY, "-m", "learner", "--local", "--envs", str(args.envs),
            *(["--workers", str(args.train_workers)] if args.train_workers else []),
@@ -140,7 +139,7 @@ def eval_episodes(args: argparse.Namespace, method: str, stage: int) -> int:
 def eval_cmd(args: argparse.Namespace, method: str, run_id: str, layout: str, stage: int, json_out: Path) -> list[str]:
     n = eval_episodes(args, method, stage)
     if METHODS[method].kind == "sac":
-        return [PY, str(HERE / "train_sac.py"), "--eval-only", "--run-id", run_id, "--runs-dir", args.runs_dir,
+        return [PY, "-m", "experiments.train_sac", "--eval-only", "--run-id", run_id, "--runs-dir", args.runs_dir,
                 "--layout", layout, "--episodes", str(n), "--workers", str(args.eval_workers),
                 "--eval-seed", str(args.eval_seed), "--json", str(json_out)]
     return [PY, "-m", "minesar.eval", "--checkpoint", str(Path(args.runs_dir) / run_id), "--layout", layout,
@@ -267,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             fails += do_evals(args, out, method, world, seed)
     print(f"finished in {(time.monotonic() - t0) / 60:.1f} min, {fails} failure(s); "
-          f"tabulate: .venv/bin/python scripts/table3.py --results {out}")
+          f"tabulate: .venv/bin/python -m experiments.table3 --results {out}")
     return 1 if fails else 0
 
 

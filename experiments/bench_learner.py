@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Where the learner's time goes, measured within one run (ratios and shares, not absolutes).
 
 1. Update throughput: samples/s through one full PPO2-ICM update (``AgentTrainer.update``)
@@ -19,7 +18,7 @@
 
 Machine load from other processes makes absolute numbers noisy; compare the ratios.
 
-    .venv/bin/python scripts/bench_learner.py [--config configs/paper.yaml] [--layout original]
+    .venv/bin/python -m experiments.bench_learner [--config configs/paper.yaml] [--layout original]
         [--repeats 3] [--envs 8] [--workers 2] [--max-steps 40000] [--collector-steps 4096]
         [--skip-update] [--skip-local] [--skip-collector]
 """
@@ -34,19 +33,18 @@ import time
 from typing import Any, Callable
 
 import numpy as np
+import torch
+
+from learner.config import TrainerConfig, load_config
+from learner.ppo import AgentTrainer
+from minesar.collector import Collector
 from minesar.metrics import read_rows
+from minesar.rollout import Segment
+from minesar.sim import make_env
+from minesar.sim.spec import ACTION_SPECS, AGENTS
+
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-
-import torch  # noqa: E402
-
-from learner.config import TrainerConfig, load_config  # noqa: E402
-from learner.ppo import AgentTrainer  # noqa: E402
-from minesar.collector import Collector  # noqa: E402
-from minesar.rollout import Segment  # noqa: E402
-from minesar.sim import make_env  # noqa: E402
-from minesar.sim.spec import ACTION_SPECS, AGENTS  # noqa: E402
 
 # Clock of the single-process parts (1 and 3): CPU time of this process by default (one
 # torch thread, one BLAS thread: waiting for a core on a loaded machine is not counted);

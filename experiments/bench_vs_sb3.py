@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Stable-Baselines3 PPO against MineSAR on the same stage-1 UAV task, same cores, same wall clock.
 
 Each system trains for ``--minutes`` of wall clock on this machine, one after the other
@@ -28,14 +27,13 @@ every system; the load average is printed with the figures.
 
 Needs the optional extra: ``pip install -e '.[bench]'`` (scripts/setup_env.sh installs it).
 
-    .venv/bin/python scripts/bench_vs_sb3.py [--minutes 2] [--envs 16] [--systems sb3,minesar,minesar-noicm,zenoh]
+    .venv/bin/python -m experiments.bench_vs_sb3 [--minutes 2] [--envs 16] [--systems sb3,minesar,minesar-noicm,zenoh]
         [--eval-episodes 100] [--layout original] [--seed 0] [--out docs/results/bench_vs_sb3.txt]
 """
 from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -47,11 +45,11 @@ from typing import Any, Callable
 
 import numpy as np
 
+from experiments.report_out import emit_report
+from minesar.metrics import read_rows
+
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
-from report_out import emit_report  # noqa: E402
-from minesar.metrics import read_rows  # noqa: E402
 
 PY = sys.executable
 WINDOW = 4096  # samples per update (paper.yaml buffer_size): the arrival-rate window of both systems

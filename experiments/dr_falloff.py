@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """How task success falls as the vehicle, or the mine, departs from what a policy trained on.
 
 ``--mode vehicle`` (default): for each vehicle range of `minesar.sim.vehicle_noise.VehicleRandomization` (lidar noise,
@@ -14,9 +13,9 @@ from [hi + (k - 1) d, hi + k d], d = a quarter of the range's width (level 0: th
 ranges themselves, held-out seeds). Fields: tunnel length, width, height, fork angle, branch
 width.
 
-    .venv/bin/python scripts/dr_falloff.py --checkpoint models/NAME --layout complex \\
+    .venv/bin/python -m experiments.dr_falloff --checkpoint models/NAME --layout complex \\
         [--scales 0,1,2,3,4] [--episodes 200] [--out docs/results/dr_falloff_NAME]
-    .venv/bin/python scripts/dr_falloff.py --mode geometry --checkpoint models/NAME --scales 0,1,2,3
+    .venv/bin/python -m experiments.dr_falloff --mode geometry --checkpoint models/NAME --scales 0,1,2,3
 """
 from __future__ import annotations
 
@@ -25,8 +24,8 @@ import json
 import sys
 from pathlib import Path
 
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 FACTORS = ("lidar_noise_m", "lidar_dropout", "mass_jitter", "rate_tau_s", "latency_steps")
 GEOMETRY = ("length", "width", "height", "fork_angle", "branch_width")

@@ -1,8 +1,7 @@
-#!/usr/bin/env python
 """Old against new learning curves (several seeds each) on one plot, with the figures that say
 whether they differ beyond seed noise.
 
-    .venv/bin/python scripts/compare_curves.py \
+    .venv/bin/python -m experiments.compare_curves \
         --old docs/results/paper-icm.metrics.jsonl --old runs/old-s1 \
         --new runs/new-s0 --new runs/new-s1 --out docs/results/speed_curves.png [--agent uav] [--smooth 10]
 
@@ -22,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plot_curves import load, smooth  # noqa: E402
+from experiments.plot_curves import load, smooth
 
 
 def steps_to(d: dict[str, np.ndarray], k: int, level: float = 0.8) -> float:

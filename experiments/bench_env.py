@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Env speed against the raw pymunk work one step needs, measured in one run.
 
 Prints two-agent (stage 2) env steps/s with the MAVLink path on, with the world's fast
@@ -9,7 +8,7 @@ forward + 7 down + 19 UGV, plus one swept body query per vehicle = 37, plus one 
 step) and with as many queries as the env made; the ratios (goal >= 0.8 of the
 needed-queries floor); the rate with the MAVLink bytes bypassed; memory per env.
 
-    .venv/bin/python scripts/bench_env.py [--steps 20000] [--layout original]
+    .venv/bin/python -m experiments.bench_env [--steps 20000] [--layout original]
 """
 from __future__ import annotations
 
@@ -22,9 +21,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from minesar.sim import make_env
 
-from minesar.sim import make_env  # noqa: E402
 
 # The clock of every timed loop: this process's CPU time by default (single-threaded work:
 # time spent waiting for a core on a shared, loaded machine is not counted), or wall time.

@@ -1,22 +1,18 @@
-#!/usr/bin/env python
 """The classical baseline on many seeded episodes: success rate of the scripted UAV pilot
 and UGV follower (UGV within theta_1 of the victim, no collision), per layout.
 
-    .venv/bin/python scripts/eval_scripted.py [--episodes 200] [--layouts original complex] [--json out.json]
+    .venv/bin/python -m experiments.eval_scripted [--episodes 200] [--layouts original complex] [--json out.json]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from minesar.eval import wilson_interval as wilson  # noqa: E402
-from minesar.sim import make_env  # noqa: E402
-from minesar.sim.pilots import run_scripted_episode  # noqa: E402
+from minesar.eval import wilson_interval as wilson
+from minesar.sim import make_env
+from minesar.sim.pilots import run_scripted_episode
 
 
 def main() -> int:

@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """What one core can do for the PPO2-ICM update: its FLOPs against this core's matmul peak.
 
 Issue 8 asks for >= 25,000 samples/s through the update on one core and >= 10,000 env
@@ -16,7 +15,7 @@ steps/s end to end on two. This measures, in one run, whether the arithmetic all
    steps/s two cores can reach when one does nothing but updates and the other nothing but
    collection, perfectly overlapped, and when the same work is spread evenly over both.
 
-    .venv/bin/python scripts/bench_roofline.py [--config configs/paper.yaml] [--repeats 3]
+    .venv/bin/python -m experiments.bench_roofline [--config configs/paper.yaml] [--repeats 3]
         [--out docs/results/bench_roofline.txt]
 
 All figures are ratios of work measured here; load from other processes scales the times
@@ -31,19 +30,18 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from experiments.bench_learner import collect_batches
+from experiments.report_out import emit_report
+from learner.config import load_config
+from learner.ppo import AgentTrainer
+from minesar.collector import Collector
+from minesar.sim.spec import AGENTS
+
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-import torch  # noqa: E402
-from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
-
-from bench_learner import collect_batches  # noqa: E402
-from report_out import emit_report  # noqa: E402
-from learner.config import load_config  # noqa: E402
-from learner.ppo import AgentTrainer  # noqa: E402
-from minesar.collector import Collector  # noqa: E402
-from minesar.sim.spec import AGENTS  # noqa: E402
 
 CLOCK = time.process_time
 

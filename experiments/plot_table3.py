@@ -1,8 +1,7 @@
-#!/usr/bin/env python
 """The paper's Figs. 4 and 5, drawn from committed metrics files (docs/results/table3/*.metrics.jsonl).
 
-    .venv/bin/python scripts/plot_table3.py                              # both figures into docs/results/
-    .venv/bin/python scripts/plot_table3.py --results DIR --out-dir DIR --smooth 10
+    .venv/bin/python -m experiments.plot_table3                              # both figures into docs/results/
+    .venv/bin/python -m experiments.plot_table3 --results DIR --out-dir DIR --smooth 10
 
 Fig. 4 (``fig4_uav_reward.png``): the UAV's cumulative (episode) reward for PPO2-ICM, PPO2 and
 SAC; one column per world trained on; top row against env steps (the paper's axis), bottom row
@@ -17,7 +16,7 @@ Algorithm 1) against simultaneous training (``--single-stage``); rows UAV and UG
 the worlds. In two-stage runs the UGV's curve starts at promotion (it stands still before).
 
 Metrics rows need ``env_steps``, ``wall_s``, ``AGENT/episodes`` and ``AGENT/mean_return``
-(the learner's metrics.jsonl; scripts/train_sac.py writes the same keys).
+(the learner's metrics.jsonl; experiments.train_sac writes the same keys).
 """
 from __future__ import annotations
 
@@ -28,10 +27,9 @@ from typing import Any
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from table3_protocol import METHODS, WORLDS, parse_run_name  # noqa: E402
-from minesar.metrics import read_rows  # noqa: E402
+from experiments.table3_protocol import METHODS, WORLDS, parse_run_name
+from minesar.metrics import read_rows
+
 
 COLORS = {"icm": "#e377c2", "noicm": "black", "sac": "tab:orange", "single": "tab:blue"}  # paper: pink ICM, black PPO2
 

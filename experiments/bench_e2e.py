@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """End-to-end stage-1 env steps/s (updates included) of this tree against a baseline revision, interleaved.
 
 The baseline is exported with ``git archive REV`` into a temporary folder (the shared
@@ -14,7 +13,7 @@ the learner and its workers used per env step between the first and last counted
 (psutil samples of the process tree every 0.25 s; start-up excluded) is printed too: it is the work a sample costs, and cores / that cost is
 the most an idle machine could reach. Printed: each run, the medians, the ratios, the load.
 
-    .venv/bin/python scripts/bench_e2e.py [--baseline aca256a] [--seconds 40] [--rounds 2]
+    .venv/bin/python -m experiments.bench_e2e [--baseline aca256a] [--seconds 40] [--rounds 2]
         [--envs 16] [--workers 1,2] [--out docs/results/bench_e2e.txt]
 """
 from __future__ import annotations
@@ -29,8 +28,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 from minesar.metrics import read_rows
+
+
+ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 

@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """How far one learner scales, and which process layout is fastest on this machine, in one run.
 
 1. Learner ingest capacity over Zenoh: F flooder processes replay one pre-encoded 64-step
@@ -17,7 +16,7 @@
 Numbers depend on load from other processes (the load average is printed with them);
 ratios within this run are the comparable figures.
 
-    .venv/bin/python scripts/bench_scaling.py [--seconds 40] [--envs 16] [--flooders 2]
+    .venv/bin/python -m experiments.bench_scaling [--seconds 40] [--envs 16] [--flooders 2]
         [--ingest-seconds 15] [--skip-ingest] [--skip-table] [--out docs/results/bench_scaling.txt]
 """
 from __future__ import annotations
@@ -34,11 +33,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from experiments.report_out import emit_report
+from minesar.metrics import read_rows
+
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
-from report_out import emit_report  # noqa: E402
-from minesar.metrics import read_rows  # noqa: E402
 
 PY = sys.executable
 RUN = "scale"
