@@ -16,7 +16,9 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
+
+from minesar.wire.counters import LineBudget
 
 log = logging.getLogger("minesar.actor")
 
@@ -26,7 +28,6 @@ class ActorOptions:
     actor_id: str
     run_id: str
     connect: list[str]
-    layout: str = "original"
     envs: int = 8
     seed: int = 0
     horizon: int = 64
@@ -38,12 +39,27 @@ class ActorOptions:
     # waiting for the next (0: no limit), and how long it waits at most
     steps_per_version: int = 6144   # this actor's share of the fleet's budget
     pace_patience_s: float = 30.0
-    env_overrides: dict[str, Any] = field(default_factory=dict)
+    # what this actor's command line said of the env (EnvConfig fields; empty: nothing). The env
+    # itself comes from the learner with the weights; flags that contradict it are refused.
+    env_flags: dict[str, Any] = field(default_factory=dict)
+
+
+# exit status of an actor refused for env flags that contradict the learner's run: the
+# supervisor does not restart it (a restart would be refused again)
+EXIT_ENV_CONFLICT = 3
+
+
+class EnvConflict(RuntimeError):
+    """This actor's env flags contradict the env of the learner's run."""
 
 
 class Actor:
-    def __init__(self, opts: ActorOptions) -> None:
+    def __init__(self, opts: ActorOptions, make_collector: Callable[[Any], Any] | None = None) -> None:
+        """``make_collector(env_config)`` builds the envs once the learner's env is known
+        (default: a `minesar.collector.Collector` of ``opts.envs`` envs)."""
         self.opts = opts
+        self._make_collector = make_collector or self._collector
+        self.col: Any = None   # built from the first weights message's env
         self.stop = threading.Event()
         self._lock = threading.Lock()
         self._pending: bytes | None = None
@@ -52,18 +68,63 @@ class Actor:
         self.samples_published = 0  # segment samples put on the wire (the soak accounts for them)
         self.bad_weights = 0
         self.bad_weights_by_reason: dict[str, int] = {}
+        self.weights_superseded = 0  # newer weights arrived before the last were read
+        self._weights_log = LineBudget(per_window=3)  # a flood of bad weights writes 3 lines a minute
         self.weights_arrived = threading.Event()  # wakes a pacing wait
 
     def _on_weights(self, sample) -> None:
+        """On a Zenoh thread. Only the newest message is kept (one payload, at most the weights
+        size cap): its size is checked before the copy and its frame (header and CRC32C, ~50 us
+        a MB) before it replaces the one waiting, so a flood of junk on ``weights`` costs neither
+        memory nor the good message still waiting. A message replaced unread is counted
+        (``superseded``), not bad."""
+        from minesar.wire import WireError
+        from minesar.wire.frame import open_frame
+        from minesar.wire.messages import MAX_MESSAGE_BYTES
+        limit = MAX_MESSAGE_BYTES["weights"]
+        n = len(sample.payload)
+        if n > limit:
+            self._drop_weights("too_large", f"weights: {n} bytes > {limit}")
+            return
+        data = sample.payload.to_bytes()
+        try:
+            open_frame(data, "weights", limit)
+        except WireError as e:
+            self._drop_weights(e.reason, str(e))
+            return
         with self._lock:
-            self._pending = sample.payload.to_bytes()
+            if self._pending is not None:
+                self.weights_superseded += 1
+            self._pending = data
         self.weights_arrived.set()
 
-    def _adopt(self, col) -> bool:
-        """Install the newest weights received, if any. A message that fails the wire check,
-        or that the policies still refuse, is dropped and counted (``bad_weights``, sent in
-        every status); the actor keeps the policy it has and goes on."""
+    def _collector(self, env) -> Any:
+        from minesar.collector import Collector
+        return Collector(env, num_envs=self.opts.envs, stage=1, seed=self.opts.seed)
+
+    def _env_for(self, msg) -> Any:
+        """The env to step: the learner's (``msg.env``), checked against this actor's flags.
+        A learner that sends none (an older one) leaves the flags, or the defaults, in charge."""
+        from minesar.sim.env_config import EnvConfig
+        flags = self.opts.env_flags
+        if msg.env is None:
+            return EnvConfig.from_dict(flags, where="actor flags")
+        env = EnvConfig.from_wire(msg.env)
+        clash = env.conflicts(flags)
+        if clash:
+            raise EnvConflict(f"{self.opts.actor_id}: refused: this actor's env flags contradict the learner's run "
+                              f"{msg.run_id!r}: {'; '.join(clash)}. The env travels with the run: start the actor "
+                              f"without env flags (it takes the learner's), or restart the learner with that env")
+        return env
+
+    def _adopt(self) -> bool:
+        """Install the newest weights received, if any, building (or, when the learner's env
+        changed, rebuilding) the envs first. A message that fails the wire check, carries an
+        env that is not valid, or that the policies still refuse, is dropped and counted
+        (``bad_weights``, sent in every status); the actor keeps the policy it has and goes on.
+        Raises `EnvConflict` when this actor's env flags contradict the learner's env."""
         from minesar.nn.policy import Policy
+        from minesar.sim.env_config import EnvConfigError
         from minesar.weights import policies_from_message
         from minesar.wire import WireError, decode_weights
         with self._lock:
@@ -75,7 +136,13 @@ class Actor:
         except WireError as e:
             self._drop_weights(e.reason, str(e))
             return False
-        if msg.version == self.version and msg.stage == col.stage:
+        try:
+            env = self._env_for(msg)
+        except EnvConfigError as e:
+            self._drop_weights("env", str(e)[:300])
+            return False
+        if self.col is not None and msg.version == self.version and msg.stage == self.col.stage \
+                and env == self.col.env_config:
             return False
         states = policies_from_message(msg)
         try:
@@ -85,21 +152,33 @@ class Actor:
         except Exception as e:  # noqa: BLE001 - whatever the policy refuses, this actor goes on
             self._drop_weights("install", f"{type(e).__name__}: {str(e)[:200]}")
             return False
+        if self.col is None or env != self.col.env_config:
+            if self.col is not None:
+                log.warning("%s: the learner's env changed to %s: rebuilding the envs", self.opts.actor_id,
+                            env.describe())
+            else:
+                log.info("%s: env from the learner: %s", self.opts.actor_id, env.describe())
+            self.col = self._make_collector(env)
         # any other version is adopted: after a learner restart from a checkpoint it may be lower
-        col.set_weights(states, msg.version, msg.stage)
+        self.col.set_weights(states, msg.version, msg.stage)
         self.version = msg.version
         return True
 
     def _drop_weights(self, reason: str, detail: str) -> None:
-        self.bad_weights += 1
-        self.bad_weights_by_reason[reason] = self.bad_weights_by_reason.get(reason, 0) + 1
-        log.warning("%s: dropped a weights message (%s), keeping policy version %d (%d dropped so far)",
-                    self.opts.actor_id, detail, self.version, self.bad_weights)
+        with self._lock:  # Zenoh threads and the main loop both drop
+            self.bad_weights += 1
+            self.bad_weights_by_reason[reason] = self.bad_weights_by_reason.get(reason, 0) + 1
+        if self._weights_log.allow():
+            log.warning("%s: dropped a weights message (%s), keeping policy version %d (%d dropped so far)",
+                        self.opts.actor_id, detail, self.version, self.bad_weights)
+        quiet = self._weights_log.take_suppressed()
+        if quiet:
+            log.warning("%s: %d more weights messages dropped in the last minute (only counted; by reason: %s)",
+                        self.opts.actor_id, quiet, dict(self.bad_weights_by_reason))
 
     def run(self) -> None:
         import torch
         torch.set_num_threads(1)
-        from minesar.collector import Collector
         from minesar.wire import encode_segment, encode_status
         from minesar.wire.security import zenoh_config
         from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
@@ -115,7 +194,6 @@ class Actor:
             sub = session.declare_subscriber(weights_key(o.run_id), self._on_weights)
             pubs = {a: declare_publisher(session, traj_key(o.run_id, a, o.actor_id)) for a in ("uav", "ugv")}
             status_pub = declare_publisher(session, stats_key(o.run_id, o.actor_id), reliable=False)
-            col = Collector(o.layout, num_envs=o.envs, stage=1, seed=o.seed, env_overrides=o.env_overrides)
             # the latest weights, from the queryable; wait for a learner if there is none yet
             where = ",".join(o.connect)
             while not self.stop.is_set() and self.version < 0:
@@ -131,15 +209,18 @@ class Actor:
                     with self._lock:
                         if self._pending is None:
                             self._pending = data
-                if not self._adopt(col) and self.version < 0:
+                if not self._adopt() and self.version < 0:
                     log.info("%s: connected to %s, waiting for the learner's weights", o.actor_id, where)
                     time.sleep(1.0)
-            if self.version >= 0:
-                log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
+            if self.version < 0:
+                return  # stopped before any weights came
+            col = self.col
+            log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
             last_status = time.monotonic()
             t0, steps0 = time.monotonic(), col.env_steps
             while not self.stop.is_set():
-                self._adopt(col)
+                self._adopt()
+                col = self.col  # rebuilt if the learner's env changed
                 if not pubs["uav"].matching_status.matching:
                     time.sleep(0.2)  # no learner listening: keep our place, do not step
                     continue
@@ -159,14 +240,16 @@ class Actor:
                     status_pub.put(encode_status(o.run_id, o.actor_id, env_steps=col.env_steps,
                                                  episodes=len(stats), sps=sps, policy_version=self.version,
                                                  extra={"bad_weights": self.bad_weights,
+                                                        "weights_superseded": self.weights_superseded,
                                                         "samples_published": self.samples_published,
                                                         "pace_waits": pacer.waits,
                                                         "pace_timeouts": pacer.timeouts,
                                                         "pace_waited_s": round(pacer.waited_s, 1),
-                                                        "randomize_layout": int(bool(
-                                                            o.env_overrides.get("randomize_layout"))),
-                                                        "randomize_vehicle": int(bool(
-                                                            o.env_overrides.get("vehicle_randomization")))}))
+                                                        "randomize_layout": int(col.env_config.randomize == "layout"),
+                                                        "randomize_obstacles": int(
+                                                            col.env_config.randomize == "obstacles"),
+                                                        "randomize_mine": int(col.env_config.randomize == "mine"),
+                                                        "randomize_vehicle": int(col.env_config.randomize_vehicle)}))
                     last_status = now
         finally:
             try:
@@ -198,4 +281,8 @@ def actor_main(opts: ActorOptions) -> None:
         actor.stop.set()
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    actor.run()
+    try:
+        actor.run()
+    except EnvConflict as e:
+        log.error("%s", e)
+        raise SystemExit(EXIT_ENV_CONFLICT) from None

@@ -13,6 +13,12 @@ its token is seen; a liveliness flap under load loses the token for a second or 
 segment arriving up to that long after the token went away is admitted too (in flight when its
 actor died). Only what is still unclaimed after the grace is dropped as ``unknown_actor``.
 
+Bounded under any input (issue 18): every queue or table a remote peer can fill has a bound in
+`ServiceOptions` (bytes and ids held for actors without a token, ingest queue bytes, members,
+status table, post-mortem files); a payload's size and frame header are checked on the Zenoh
+thread before it is held or queued; beyond a bound the message is dropped and counted by
+reason, and the drop log is rate-limited per reason (`minesar.wire.DropCounter`).
+
 Listening defaults to loopback. Listening on other interfaces is explicit
 (``--listen tcp/0.0.0.0:7447``); without ``--auth``/``--tls`` anyone who can reach the
 port can then feed the learner data.
@@ -23,7 +29,7 @@ import logging
 import os
 import queue
 import signal
-from collections import deque
+from collections import OrderedDict, deque
 import threading
 import time
 from dataclasses import dataclass
@@ -31,10 +37,14 @@ from typing import Any
 
 from learner.config import TrainerConfig
 from learner.core import LearnerCore
+from learner.ingest import ByteBoundedQueue
 from learner.progress import ProgressPrinter
 from minesar.weights import to_wire
 from minesar.wire.security import zenoh_config
 from minesar.wire import DropCounter, WireError, decode_segment, encode_weights, split_messages
+from minesar.wire.counters import LineBudget
+from minesar.wire.frame import check_header
+from minesar.wire.messages import MAX_MESSAGE_BYTES
 from minesar.wire.topics import alive_sub_key, parse_actor_key, parse_traj_key, traj_sub_key, weights_key, stats_sub_key
 
 log = logging.getLogger("minesar.learner")
@@ -47,12 +57,13 @@ FAULT_INJECTION_ENV = "MINESAR_FAULT_INJECTION"
 def poisoned_weights(good: bytes) -> bytes:
     """``good`` (an encoded weights message) with one tensor's shape reversed (same bytes,
     well-formed msgpack) and a version far ahead, so every actor would try to adopt it."""
-    import msgpack
-    o = msgpack.unpackb(good, raw=False)
-    a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]
-    a["shape"] = a["shape"][::-1]
-    o["version"] = int(o["version"]) + 1000
-    return msgpack.packb(o, use_bin_type=True)
+    from minesar.wire.frame import rewrite
+
+    def poison(o: dict) -> None:
+        a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]
+        a["shape"] = a["shape"][::-1]
+        o["version"] = int(o["version"]) + 1000
+    return rewrite(good, poison)  # a valid frame and CRC: the actors must refuse the content
 
 
 @dataclass
@@ -72,22 +83,42 @@ class ServiceOptions:
     tensorboard: bool = True       # TensorBoard events beside metrics.jsonl when the package is there
     unknown_actor_grace_s: float = 10.0   # how long a segment without its actor's token is held
     unknown_actor_max_held: int = 64      # segments held per unknown actor (oldest dropped beyond)
+    # Bounds on what a remote peer can make the learner keep (issue 18; docs/distributed.md,
+    # "Bounds"). Each is far above what the run's own actors need, and caps what a hostile one gets.
+    # All segments held for actors without a token: a restarted actor's few seconds of data before
+    # its token is seen are ~20 KB segments, a few MB for a whole fleet; beyond, new ones are dropped
+    # ("held_bytes"). Held segments admitted when their token comes count until the learner reads them.
+    held_max_bytes: int = 32 * 2**20
+    held_max_actors: int = 64             # distinct actor ids with held segments ("held_ids" beyond)
+    # Bytes in the ingest queue: the count bound (one update of segments, ~128 x ~20 KB = 2.5 MB)
+    # alone would let 16 MiB messages fill 2 GB. Beyond, the callback waits (BLOCK backpressure).
+    ingest_max_bytes: int = 64 * 2**20
+    max_actors: int = 1024                # liveliness tokens counted as members ("too_many_actors")
+    status_max_actors: int = 1024         # actors in the status table ("status_ids" beyond)
+    dropped_keep_max_bytes: int = 64 * 2**20  # post-mortem payloads kept in runs/<run>/dropped/
 
 
 class LearnerService:
     def __init__(self, cfg: TrainerConfig, run_dir: str, opts: ServiceOptions, resume: bool = False) -> None:
         self.cfg, self.opts = cfg, opts
         self.zcfg = zenoh_config(listen=[opts.listen, *opts.extra_listen], auth_dictionary=opts.auth, tls=opts.tls)
-        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen},
+        # the env is the run's: every weights message carries it and actors build their envs from it
+        self._env_wire = cfg.env.to_wire()
+        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen, **cfg.env.flags()},
+                                env=cfg.env.provenance(),
                                 device=opts.device, tensorboard=opts.tensorboard)
         self.run_id = opts.run_id
         self.drops = DropCounter(log)
-        self.q: queue.Queue = queue.Queue(maxsize=opts.queue_size or self.auto_queue_size(cfg))
+        self.q: ByteBoundedQueue = ByteBoundedQueue(opts.queue_size or self.auto_queue_size(cfg),
+                                                    opts.ingest_max_bytes)
         self.alive: set[str] = set()
-        self.ever_alive: set[str] = set()
-        self._left_at: dict[str, float] = {}                       # actor -> when its token went away
+        self._left_at: OrderedDict[str, float] = OrderedDict()     # actor -> when its token went away (oldest first)
         self._held: dict[str, deque[tuple[float, str, bytes]]] = {}  # actor -> segments awaiting its token
         self._admitted: deque[tuple[str, bytes]] = deque()          # held segments whose token came
+        self._held_bytes = 0                                        # bytes in _held and _admitted
+        self._traj_max_bytes = MAX_MESSAGE_BYTES["traj"]
+        self._kept_bytes = 0
+        self._membership_log = LineBudget(per_window=60)  # joins/leaves: a token flood must not flood the log
         self.status: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._latest: bytes = b""
@@ -106,19 +137,32 @@ class LearnerService:
 
     # ------------------------------------------------------------------ zenoh callbacks (other threads)
     def _on_traj(self, sample) -> None:
+        """On a Zenoh thread: key, size and frame header are checked before anything is kept."""
         key = str(sample.key_expr)
-        data = sample.payload.to_bytes()
         try:
             _, actor = parse_traj_key(key, self.run_id)
-        except (WireError, ValueError):
-            actor = None  # _handle counts the bad key
-        if actor is not None:
-            now = time.monotonic()
-            with self._lock:
-                left = self._left_at.get(actor)
-                if actor not in self.alive and (left is None or now - left > self.opts.unknown_actor_grace_s):
-                    self._hold(actor, key, data, now)
-                    return
+        except (WireError, ValueError) as e:
+            self.drops.record(e if isinstance(e, WireError) else WireError("key", str(e)), sender=key[-64:])
+            return
+        payload = sample.payload
+        n = len(payload)
+        if n > self._traj_max_bytes:  # before to_bytes() copies it
+            self.drops.drop("too_large", sender=actor, detail=f"traj: {n} bytes > {self._traj_max_bytes}")
+            return
+        data = payload.to_bytes()
+        try:
+            check_header(data, "traj", self._traj_max_bytes)
+        except WireError as e:
+            if e.reason != "trailing":  # several whole messages glued: _handle splits and checks them
+                self.drops.record(e, sender=actor)
+                self._keep_dropped(e.reason, actor, data)
+                return
+        now = time.monotonic()
+        with self._lock:
+            left = self._left_at.get(actor)
+            if actor not in self.alive and (left is None or now - left > self.opts.unknown_actor_grace_s):
+                self._hold(actor, key, data, now)
+                return
         self._enqueue(key, data)
 
     def _enqueue(self, key: str, data: bytes) -> None:
@@ -130,28 +174,48 @@ class LearnerService:
                 self.backpressure_waits += 1  # the learner is behind: hold the actor (BLOCK congestion)
 
     def _hold(self, actor: str, key: str, data: bytes, now: float) -> None:
-        """Keep a segment of an actor without a token until its token comes (caller holds the lock)."""
-        held = self._held.setdefault(actor, deque())
+        """Keep a segment of an actor without a token until its token comes (caller holds the lock).
+        Bounded per actor (oldest dropped), in distinct ids and in bytes overall (new ones dropped:
+        O(1), and what is held already, likely a real actor's, is not pushed out by a flood)."""
+        o = self.opts
+        held = self._held.get(actor)
+        if held is None:
+            if len(self._held) >= o.held_max_actors:
+                self.drops.drop("held_ids", sender=actor,
+                                detail=f"no liveliness token; {o.held_max_actors} actors without one already held")
+                return
+            held = self._held[actor] = deque()
+        if self._held_bytes + len(data) > o.held_max_bytes:
+            if not held:
+                del self._held[actor]
+            self.drops.drop("held_bytes", sender=actor,
+                            detail=f"no liveliness token; {self._held_bytes} bytes held, bound {o.held_max_bytes}")
+            return
         held.append((now, key, data))
-        if len(held) > self.opts.unknown_actor_max_held:
-            held.popleft()
+        self._held_bytes += len(data)
+        if len(held) > o.unknown_actor_max_held:
+            self._held_bytes -= len(held.popleft()[2])
             self.drops.drop("unknown_actor", sender=actor,
-                            detail=f"no liveliness token; more than {self.opts.unknown_actor_max_held} segments held")
+                            detail=f"no liveliness token; more than {o.unknown_actor_max_held} segments held")
 
     def _expire_held(self) -> None:
-        """Drop what waited longer than the grace for a token that never came."""
+        """Drop what waited longer than the grace for a token that never came, and forget
+        departures older than the grace."""
         now = time.monotonic()
+        grace = self.opts.unknown_actor_grace_s
         expired: list[str] = []
         with self._lock:
             for actor, held in list(self._held.items()):
-                while held and now - held[0][0] > self.opts.unknown_actor_grace_s:
-                    held.popleft()
+                while held and now - held[0][0] > grace:
+                    self._held_bytes -= len(held.popleft()[2])
                     expired.append(actor)
                 if not held:
                     del self._held[actor]
+            while self._left_at and now - next(iter(self._left_at.values())) > grace:
+                self._left_at.popitem(last=False)
         for actor in expired:
             self.drops.drop("unknown_actor", sender=actor,
-                            detail=f"no liveliness token within {self.opts.unknown_actor_grace_s:g} s")
+                            detail=f"no liveliness token within {grace:g} s")
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -161,17 +225,27 @@ class LearnerService:
             return
         with self._lock:
             if sample.kind == zenoh.SampleKind.DELETE:
+                if actor not in self.alive:
+                    return  # a token we did not count (beyond max_actors)
                 self.alive.discard(actor)
-                self._left_at[actor] = time.monotonic()
-                log.info("actor %s left", actor)
+                self._left_at.pop(actor, None)
+                self._left_at[actor] = time.monotonic()  # newest last: _expire_held pops from the front
+                while len(self._left_at) > self.opts.max_actors:
+                    self._left_at.popitem(last=False)
+                if self._membership_log.allow():
+                    log.info("actor %s left", actor)
             else:
+                if actor not in self.alive and len(self.alive) >= self.opts.max_actors:
+                    self.drops.drop("too_many_actors", sender=actor,
+                                    detail=f"liveliness token beyond the bound of {self.opts.max_actors} members")
+                    return
                 self.alive.add(actor)
-                self.ever_alive.add(actor)
                 self._left_at.pop(actor, None)
                 held = self._held.pop(actor, None)
                 if held:  # its segments came before its token: admit them, oldest first
                     self._admitted.extend((key, data) for _, key, data in held)
-                log.info("actor %s joined%s", actor, f" ({len(held)} held segments admitted)" if held else "")
+                if self._membership_log.allow():
+                    log.info("actor %s joined%s", actor, f" ({len(held)} held segments admitted)" if held else "")
 
     def _on_stats(self, sample) -> None:
         from minesar.wire import decode_status
@@ -179,6 +253,15 @@ class LearnerService:
             st = decode_status(sample.payload.to_bytes(), self.run_id)
         except WireError as e:
             self.drops.record(e, sender=str(sample.key_expr).rsplit("/", 1)[-1])
+            return
+        with self._lock:
+            if st.actor_id not in self.status and len(self.status) >= self.opts.status_max_actors:
+                full = True
+            else:
+                full = False
+        if full:
+            self.drops.drop("status_ids", sender=st.actor_id,
+                            detail=f"status table at its bound of {self.opts.status_max_actors} actors")
             return
         with self._lock:
             self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
@@ -197,7 +280,7 @@ class LearnerService:
     # ------------------------------------------------------------------ main loop
     def _publish_weights(self) -> None:
         agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
-        self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents)
+        self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents, env=self._env_wire)
         self.weights_pub.put(self._latest)
 
     def _handle(self, key: str, data: bytes) -> None:
@@ -222,7 +305,7 @@ class LearnerService:
         """Segments of a payload that is several whole trajectory messages end to end (seen in the
         soak under SIGKILLs and load: msgpack ``ExtraData`` on our own actors' messages), each
         validated on its own; None when it is not that."""
-        if err.reason != "msgpack" or "ExtraData" not in err.detail:
+        if err.reason != "trailing":
             return None
         parts = split_messages(data)
         if len(parts) < 2:
@@ -241,11 +324,14 @@ class LearnerService:
         return segs
 
     def _keep_dropped(self, reason: str, sender: str, data: bytes, per_reason: int = 3) -> None:
-        """The first few payloads of each drop reason, kept under the run folder for a post-mortem."""
-        n = self._kept.get(reason, 0)
-        if n >= per_reason or len(data) > 32 * 2**20:
-            return
-        self._kept[reason] = n + 1
+        """The first few payloads of each drop reason, kept under the run folder for a post-mortem
+        (at most ``dropped_keep_max_bytes`` in all). Called from Zenoh threads and the main loop."""
+        with self._lock:
+            n = self._kept.get(reason, 0)
+            if n >= per_reason or self._kept_bytes + len(data) > self.opts.dropped_keep_max_bytes:
+                return
+            self._kept[reason] = n + 1
+            self._kept_bytes += len(data)
         folder = self.core.run_dir / "dropped"
         try:
             folder.mkdir(exist_ok=True)
@@ -283,9 +369,14 @@ class LearnerService:
                 if max_wall_s is not None and time.monotonic() - t0 > max_wall_s:
                     break
                 self._expire_held()
+                self.drops.maybe_summary()
+                quiet = self._membership_log.take_suppressed()
+                if quiet:
+                    log.warning("%d actor joins/leaves in the last minute not logged (token churn)", quiet)
                 try:
                     with self._lock:
                         key, data = self._admitted.popleft()
+                        self._held_bytes -= len(data)
                 except IndexError:
                     try:
                         key, data = self.q.get(timeout=0.5)
@@ -326,6 +417,7 @@ class LearnerService:
         with self._lock:
             pending = list(self._admitted)
             self._admitted.clear()
+            self._held_bytes -= sum(len(d) for _, d in pending)
         while True:
             if pending:
                 key, data = pending.pop(0)
@@ -349,6 +441,8 @@ class LearnerService:
             status = dict(self.status)
         return {"actors_alive": len(alive), "actors": alive, "dropped": self.drops.snapshot(),
                 "dropped_invalid_total": self.drops.total, "ingest_queue": self.q.qsize(),
+                "ingest_queue_bytes": self.q.nbytes, "held_bytes": self._held_bytes,
+                "held_actors": len(self._held), "drop_log_lines": self.drops.logged_lines,
                 "backpressure_waits": self.backpressure_waits, "actor_status": status,
                 "glued_payloads_recovered": self.glued_recovered, "glued_segments_recovered": self.glued_segments,
                 # weights messages the actors dropped (their own count, from their last status)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import logging
 
-import msgpack
+from minesar.wire.frame import rewrite
 import torch
 
 from actors.actor import Actor, ActorOptions
@@ -40,9 +40,7 @@ def weights(version: int, hidden: int = 16) -> bytes:
 
 
 def poison(data: bytes, fn) -> bytes:
-    o = msgpack.unpackb(data, raw=False)
-    fn(o)
-    return msgpack.packb(o, use_bin_type=True)
+    return rewrite(data, fn)  # framed again with a valid CRC: refused for its content
 
 
 def test_bad_weights_are_dropped_counted_and_the_policy_kept(caplog):
@@ -63,7 +61,7 @@ def test_bad_weights_are_dropped_counted_and_the_policy_kept(caplog):
             actor._pending = b
             assert not actor._adopt(col)
     assert actor.bad_weights == 4 and col.installed == [3] and actor.version == 3
-    assert actor.bad_weights_by_reason == {"shape": 1, "missing_tensor": 1, "architecture": 1, "msgpack": 1}
+    assert actor.bad_weights_by_reason == {"shape": 1, "missing_tensor": 1, "architecture": 1, "header": 1}
     assert "keeping policy version 3" in caplog.text
     actor._pending = weights(5)
     assert actor._adopt(col) and col.installed == [3, 5]

@@ -193,15 +193,17 @@ def seg(**kw):
     d.update(kw); return Segment(**d)
 good = encode_segment("t", "evil", seg())
 bad = [b"\xc1garbage", good[: len(good) // 2], b"\x00" * (17 * 1024 * 1024)]
-obj = msgpack.unpackb(good, raw=False)
+obj = msgpack.unpackb(good[16:], raw=False)
 obj["arrays"] = dict(obj.get("arrays", {{}}))
 def mutate(fn):
-    o = msgpack.unpackb(good, raw=False); fn(o); return msgpack.packb(o, use_bin_type=True)
+    from minesar.wire.frame import rewrite; return rewrite(good, fn)
 def wrong_shape(o):
     a = o["arrays"]["obs"]; a["shape"] = [T, 33]; a["data"] = a["data"][: T * 33 * 4]
 def nan(o):
     a = o["arrays"]["rewards"]; a["data"] = np.full(T, np.nan, np.float32).tobytes()
-bad += [mutate(wrong_shape), mutate(nan), mutate(lambda o: o.update(v=99))]
+flipped = bytearray(good); flipped[-40] ^= 4  # one bit inside the arrays: valid msgpack, wrong CRC
+bad += [mutate(wrong_shape), mutate(nan), mutate(lambda o: o.update(v=99)), bytes(flipped),
+        good[16:]]  # the body alone: a schema-1 (unframed) message
 for _ in range(3):
     for b in bad:
         pub.put(b)
@@ -224,7 +226,7 @@ def test_malformed_messages_are_dropped_and_counted(system):
     m = system.wait(lambda m: m[-1]["dropped"]["total"] >= 6 and "unknown_actor" in m[-1]["dropped"]["by_reason"],
                     what="drops counted")
     by_reason = m[-1]["dropped"]["by_reason"]
-    for reason in ("msgpack", "too_large", "shape", "nonfinite", "schema_version", "unknown_actor"):
+    for reason in ("header", "checksum", "too_large", "shape", "nonfinite", "schema_version", "unknown_actor"):
         assert by_reason.get(reason, 0) >= 1, (reason, by_reason)
     assert "evil" in m[-1]["dropped"]["by_sender"]
     assert system.learner.poll() is None, "the learner survives bad input"
@@ -319,7 +321,7 @@ def weights(v):
         agents[a] = to_wire(AgentTrainer(a, ac, cfg).policy_state(1))
     return encode_weights("t", v, 1, agents)
 def poison(data, fn):
-    o = msgpack.unpackb(data, raw=False); fn(o); return msgpack.packb(o, use_bin_type=True)
+    from minesar.wire.frame import rewrite; return rewrite(data, fn)
 def transpose(o):
     a = o["agents"]["uav"]["net"]["trunk.body.0.weight"]; a["shape"] = a["shape"][::-1]
 # built before anything is served, so every answer goes out at once (an actor's query waits 2 s)

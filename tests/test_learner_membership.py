@@ -31,6 +31,9 @@ class _Bytes:
     def to_bytes(self) -> bytes:
         return self.b
 
+    def __len__(self) -> int:  # as zenoh.ZBytes: the learner checks the size before copying
+        return len(self.b)
+
 
 def sample(key: str, data: bytes = b"", kind=zenoh.SampleKind.PUT):
     return SimpleNamespace(key_expr=key, payload=_Bytes(data), kind=kind)
@@ -180,13 +183,13 @@ def test_glued_payload_with_a_bad_part_is_dropped_whole(tmp_path):
     other_actor = segment_bytes(svc, "g-2")    # valid, but another actor's message on g-1's key
     join(svc, "g-1")
     traj(svc, "g-1", one + other_actor)
-    traj(svc, "g-1", one + msgpack.packb({"v": 1}))
+    traj(svc, "g-1", one + msgpack.packb({"v": 1}))    # a whole message and bytes that are not one
     traj(svc, "g-1", one + one[:100])          # a whole message and a cut one: not two messages
     pump(svc)
     assert svc.core.per_actor["g-1"] == 0 and svc.glued_recovered == 0
-    assert svc.drops.snapshot()["by_reason"] == {"msgpack": 3}
+    assert svc.drops.snapshot()["by_reason"] == {"trailing": 3}
     kept = sorted(x.name for x in (tmp_path / "run" / "dropped").iterdir())
-    assert kept == ["msgpack-0-g-1.bin", "msgpack-1-g-1.bin", "msgpack-2-g-1.bin"]
+    assert kept == ["trailing-0-g-1.bin", "trailing-1-g-1.bin", "trailing-2-g-1.bin"]
 
 
 def test_ingest_queue_holds_one_update_of_segments(tmp_path):

@@ -31,6 +31,7 @@ from minesar.wire import (
     encode_status,
     encode_weights,
 )
+from minesar.wire import frame as F
 from minesar.wire import messages as M
 
 RUN = "run-1"
@@ -90,10 +91,21 @@ def traj_bytes(**kw) -> bytes:
     return encode_segment(RUN, "actor-0", make_segment(**kw))
 
 
+def kind_of(data: bytes) -> str:
+    return {v: k for k, v in F.KIND_CODES.items()}[data[5]]
+
+
 def mutate(data: bytes, fn) -> bytes:
-    obj = msgpack.unpackb(data, raw=False)
+    """The message with its map changed by ``fn`` and framed again (a valid CRC: what the
+    decoder's other checks must then refuse)."""
+    obj = msgpack.unpackb(data[F.HEADER_BYTES:], raw=False)
     fn(obj)
-    return msgpack.packb(obj, use_bin_type=True)
+    return F.seal(kind_of(data), msgpack.packb(obj, use_bin_type=True))
+
+
+def framed(kind: str, body: bytes) -> bytes:
+    """Raw bytes as a message body, in a valid frame (to reach the msgpack and schema checks)."""
+    return F.seal(kind, body)
 
 
 def reason(fn, *a, **kw) -> str:
@@ -179,23 +191,67 @@ def test_wire_imports_neither_torch_nor_zenoh():
 # ---------------------------------------------------------------- reason codes
 def test_reason_msgpack():
     good = traj_bytes()
-    assert reason(decode_segment, good[: len(good) // 2]) == "msgpack"       # truncated
-    assert reason(decode_segment, good + b"\x00") == "msgpack"               # trailing bytes
-    assert reason(decode_segment, b"\xc1garbage") == "msgpack"               # never-used byte
-    assert reason(decode_weights, b"") == "msgpack"
+    body = good[F.HEADER_BYTES:]
+    assert reason(decode_segment, framed("traj", body[: len(body) // 2])) == "msgpack"   # truncated map
+    assert reason(decode_segment, framed("traj", body + b"\x00")) == "msgpack"           # trailing bytes
+    assert reason(decode_segment, framed("traj", b"\xc1garbage")) == "msgpack"           # never-used byte
+    assert reason(decode_weights, framed("weights", b"")) == "msgpack"
     # an ext type (and the timestamp ext) is rejected
-    assert reason(decode_status, msgpack.packb(msgpack.ExtType(5, b"x"))) == "msgpack"
-    assert reason(decode_status, msgpack.packb({"t": msgpack.Timestamp(1, 0)}, datetime=False)) == "msgpack"
+    assert reason(decode_status, framed("status", msgpack.packb(msgpack.ExtType(5, b"x")))) == "msgpack"
+    assert reason(decode_status, framed("status", msgpack.packb({"t": msgpack.Timestamp(1, 0)},
+                                                                datetime=False))) == "msgpack"
     # a header announcing 2**31 elements fails at once, without allocating them
-    assert reason(decode_segment, b"\xdd\x7f\xff\xff\xff") == "msgpack"
-    assert reason(decode_segment, b"\xdf\x7f\xff\xff\xff") == "msgpack"
+    assert reason(decode_segment, framed("traj", b"\xdd\x7f\xff\xff\xff")) == "msgpack"
+    assert reason(decode_segment, framed("traj", b"\xdf\x7f\xff\xff\xff")) == "msgpack"
     # invalid utf-8 in a string
-    assert reason(decode_status, b"\x81\xa1v\xa2\xff\xfe") == "msgpack"
+    assert reason(decode_status, framed("status", b"\x81\xa1v\xa2\xff\xfe")) == "msgpack"
+
+
+def test_reason_frame():
+    """The frame is checked before msgpack reads a byte: header, length, CRC, trailing bytes."""
+    good = traj_bytes()
+    assert reason(decode_segment, good[: len(good) // 2]) == "header"          # truncated message
+    assert reason(decode_segment, good[:10]) == "header"                       # shorter than the header
+    assert reason(decode_segment, b"") == "header"
+    assert reason(decode_segment, b"XXXX" + good[4:]) == "header"              # magic
+    assert reason(decode_segment, good[:6] + b"\x01\x00" + good[8:]) == "header"  # flags
+    assert reason(decode_segment, good[:5] + b"\x09" + good[6:]) == "header"  # unknown kind code
+    assert reason(decode_segment, good[:4] + b"\x01" + good[5:]) == "schema_version"
+    assert reason(decode_segment, good[F.HEADER_BYTES:]) == "schema_version"  # a schema-1 (unframed) message
+    assert reason(decode_status, good) == "kind"
+    assert reason(decode_segment, good + b"\x00") == "trailing"
+    assert reason(decode_segment, good + good) == "trailing"
+    damaged = bytearray(good)
+    damaged[-20] ^= 0x10                                                      # inside an array: valid msgpack
+    assert reason(decode_segment, bytes(damaged)) == "checksum"
+    zeroed = bytearray(good)
+    zeroed[:24] = bytes(24)                                                    # the soak's damage
+    assert reason(decode_segment, bytes(zeroed)) == "header"
+    assert M.split_messages(good + good) == [good, good]
+    assert M.split_messages(good + good[:30]) == [good + good[:30]]
+    assert M.split_messages(good) == [good]
+
+
+def test_ten_thousand_single_bit_flips_are_all_refused():
+    """Flip one bit at a random offset of a valid message, 10,000 times over the three kinds:
+    none is accepted (without the CRC most flips inside array data would decode)."""
+    rng = np.random.default_rng(18)
+    cases = [(decode_segment, traj_bytes(t=64)), (decode_weights, weights_bytes()), (decode_status, status_bytes())]
+    reasons: dict[str, int] = {}
+    for i in range(10_000):
+        fn, good = cases[i % 3]
+        pos = int(rng.integers(len(good)))
+        bad = bytearray(good)
+        bad[pos] ^= 1 << int(rng.integers(8))
+        r = reason(fn, bytes(bad))
+        reasons[r] = reasons.get(r, 0) + 1
+    assert sum(reasons.values()) == 10_000
+    assert reasons.get("checksum", 0) > 9_000, reasons  # almost all flips land in the body
 
 
 def test_reason_type():
     assert reason(decode_segment, "not bytes") == "type"
-    assert reason(decode_segment, msgpack.packb([1, 2, 3])) == "type"
+    assert reason(decode_segment, framed("traj", msgpack.packb([1, 2, 3]))) == "type"
     assert reason(decode_status, mutate(status_bytes(), lambda o: o.update(env_steps=1.5))) == "type"
     assert reason(decode_status, mutate(status_bytes(), lambda o: o.update(env_steps=True))) == "type"
     assert reason(decode_segment, mutate(traj_bytes(), lambda o: o["arrays"]["obs"].update(shape=[6, True]))) == "type"
@@ -206,7 +262,7 @@ def test_reason_type():
 
 
 def test_reason_schema_version_and_kind():
-    assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(v=2))) == "schema_version"
+    assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(v=1))) == "schema_version"
     assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.pop("v"))) == "schema_version"
     assert reason(decode_segment, mutate(traj_bytes(), lambda o: o.update(v="1"))) == "schema_version"
     assert reason(decode_segment, status_bytes()) == "kind"
@@ -387,10 +443,12 @@ VALID = {
 FUZZ = settings(max_examples=int(os.environ.get("MINESAR_FUZZ_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _only_wire_errors(data: bytes) -> None:
+def _only_wire_errors(data: bytes, body: bool = False) -> None:
+    """``body``: ``data`` is a message body, framed (valid CRC) for each decoder's kind, so the
+    fuzzing reaches msgpack and the schema checks behind the frame."""
     for dec in DECODERS:
         try:
-            out = dec(data)
+            out = dec(framed(_DECODER_KIND[dec], data) if body else data)
         except WireError as e:
             assert e.reason in REASONS
         else:  # anything accepted must satisfy the contract
@@ -398,10 +456,14 @@ def _only_wire_errors(data: bytes) -> None:
                 out[1].validate()
 
 
+_DECODER_KIND = {decode_segment: "traj", decode_weights: "weights", decode_status: "status"}
+
+
 @FUZZ
 @given(st.binary(max_size=512))
 def test_fuzz_random_bytes(data):
     _only_wire_errors(data)
+    _only_wire_errors(data, body=True)
 
 
 @FUZZ
@@ -416,6 +478,12 @@ def test_fuzz_byte_flips_and_truncation(name, data):
     tail = data.draw(st.binary(max_size=8))
     _only_wire_errors(bytes(buf))
     _only_wire_errors(bytes(buf[:cut]) + tail)
+    body = bytearray(VALID[name][F.HEADER_BYTES:])  # the same damage behind a valid frame
+    for _ in range(n):
+        i = data.draw(st.integers(0, len(body) - 1))
+        body[i] = data.draw(st.integers(0, 255))
+    _only_wire_errors(bytes(body), body=True)
+    _only_wire_errors(bytes(body[:cut]) + tail, body=True)
 
 
 _values = st.recursive(
@@ -439,7 +507,7 @@ def _paths(obj, prefix=()):
 @FUZZ
 @given(st.sampled_from(sorted(VALID)), st.data())
 def test_fuzz_structural_mutations(name, data):
-    obj = msgpack.unpackb(VALID[name], raw=False)
+    obj = msgpack.unpackb(VALID[name][F.HEADER_BYTES:], raw=False)
     paths = [p for p in _paths(obj) if p]
     path = data.draw(st.sampled_from(paths))
     parent = obj
@@ -453,22 +521,23 @@ def test_fuzz_structural_mutations(name, data):
         raw = msgpack.packb(obj, use_bin_type=True)
     except (OverflowError, ValueError):
         return
-    _only_wire_errors(raw)
+    _only_wire_errors(raw, body=True)
 
 
 # ---------------------------------------------------------------- DropCounter
-def test_drop_counter_counts_and_logs_once(caplog):
+def test_drop_counter_counts_and_logs_a_few_lines_per_reason(caplog):
     c = DropCounter()
     with caplog.at_level(logging.WARNING, logger="minesar.wire"):
         for _ in range(3):
             c.drop("shape", "actor-1", "obs wrong")
         c.drop("nonfinite", "actor-1")
-        c.drop("shape", "actor-2")
+        c.drop("shape", "actor-2")   # a fourth "shape" within the minute: only counted
         try:
-            decode_segment(b"\xc1")
+            decode_segment(framed("traj", b"\xc1"))
         except WireError as e:
             c.record(e)
-    assert len([r for r in caplog.records if r.name == "minesar.wire"]) == 4  # one per (sender, reason)
+    assert len([r for r in caplog.records if r.name == "minesar.wire"]) == 5  # 3 shape, 1 nonfinite, 1 msgpack
+    assert c.suppressed == 1
     assert c.total == 6
     assert c.count("shape") == 4 and c.count("shape", "actor-1") == 3 and c.count(sender="actor-1") == 4
     snap = c.snapshot()
@@ -479,6 +548,30 @@ def test_drop_counter_counts_and_logs_once(caplog):
     assert c.count("shape") == 4
     assert c.flat() == {"wire/dropped": 6, "wire/dropped/msgpack": 1, "wire/dropped/nonfinite": 1,
                         "wire/dropped/shape": 4}
+
+
+def test_drop_counter_log_is_bounded_whatever_the_senders(caplog):
+    """A flood under 5,000 forged ids writes 3 lines per reason per minute and one summary per
+    minute, not a line per sender (issue 18: 267 lines in one flood)."""
+    now = [0.0]
+    c = DropCounter(clock=lambda: now[0])
+    with caplog.at_level(logging.WARNING, logger="minesar.wire"):
+        for minute in range(3):
+            now[0] = minute * 60.0
+            for i in range(5_000):
+                c.drop("unknown_actor", f"x{i}")
+                c.drop("header", f"x{i}")
+        now[0] = 200.0
+        c.maybe_summary()
+    lines = [r.getMessage() for r in caplog.records if r.name == "minesar.wire"]
+    assert len(lines) == 3 * (2 * 3 + 1), lines[:10]   # per minute: 3 per reason + 1 summary
+    assert c.logged_lines == len(lines)
+    summaries = [x for x in lines if x.startswith("dropped in the last")]
+    assert len(summaries) == 3
+    assert "unknown_actor 5000 (1024+ senders)" in summaries[0] and "30000 since start" in summaries[-1]
+    assert c.total == 30_000 and len(c.snapshot()["by_sender"]) == 1025
+    c.maybe_summary()  # nothing dropped since: no line
+    assert len([r for r in caplog.records if r.name == "minesar.wire"]) == len(lines)
 
 
 def test_drop_counter_caps_senders_and_is_thread_safe():
@@ -739,15 +832,24 @@ EXACT = [
     ("payload_type", lambda: decode_status("abc"), "type", "payload is str, want bytes (ZBytes: call .to_bytes())"),
     ("too_large_decode", lambda: decode_status(status_bytes(), max_bytes=len(status_bytes()) - 1),
      "too_large", f"status: {len(status_bytes())} bytes > {len(status_bytes()) - 1}"),
-    ("msgpack_trailing", lambda: decode_status(status_bytes() + b"\x00"), "msgpack",
-     "status: ExtraData: unpack(b) received extra data."),
-    ("msgpack_int_key", lambda: decode_status(msgpack.packb({1: 1})), "msgpack",
+    ("trailing", lambda: decode_status(status_bytes() + b"\x00"), "trailing",
+     "status: ExtraData: 1 bytes after the message"),
+    ("msgpack_trailing", lambda: decode_status(framed("status", status_bytes()[F.HEADER_BYTES:] + b"\x00")),
+     "msgpack", "status: ExtraData: unpack(b) received extra data."),
+    ("checksum", lambda: decode_status(status_bytes()[:-1] + bytes([status_bytes()[-1] ^ 1])), "checksum",
+     f"status: CRC32C mismatch over {len(status_bytes())} bytes"),
+    ("header_magic", lambda: decode_status(b"MSAX" + status_bytes()[4:]), "header", "status: bad magic b'MSAX'"),
+    ("header_short", lambda: decode_status(status_bytes()[:-1]), "header",
+     f"status: header says {len(status_bytes()) - 16} body bytes, {len(status_bytes()) - 17} arrived"),
+    ("unframed", lambda: decode_status(status_bytes()[F.HEADER_BYTES:]), "schema_version",
+     "status: an unframed msgpack message (schema 1), want 2"),
+    ("msgpack_int_key", lambda: decode_status(framed("status", msgpack.packb({1: 1}))), "msgpack",
      "status: ValueError: int is not allowed for map key when strict_map_key=True"),
-    ("msgpack_ext0", lambda: decode_status(b"\xc7\x00\x05"), "msgpack",
+    ("msgpack_ext0", lambda: decode_status(framed("status", b"\xc7\x00\x05")), "msgpack",
      "status: ValueError: msgpack ext types are not allowed"),
-    ("msgpack_ext1", lambda: decode_status(b"\xd4\x05\x00"), "msgpack",
+    ("msgpack_ext1", lambda: decode_status(framed("status", b"\xd4\x05\x00")), "msgpack",
      "status: ValueError: 2 exceeds max_ext_len(0)"),
-    ("msgpack_str_len", lambda: decode_status(msgpack.packb({"v": "s" * 4097})), "msgpack",
+    ("msgpack_str_len", lambda: decode_status(framed("status", msgpack.packb({"v": "s" * 4097}))), "msgpack",
      "status: ValueError: 4097 exceeds max_str_len(4096)"),
     ("msgpack_array_len_max_t", lambda: decode_segment(
         mutate(traj_bytes(), lambda o: o.update(episodes=[0] * 1025)), max_t=10), "msgpack",
@@ -761,11 +863,11 @@ EXACT = [
     ("msgpack_map_len_at_limit", lambda: decode_status(
         mutate(status_bytes(), lambda o: o.update(extra={f"k{i:04}": 1 for i in range(4112)}))), "too_large",
      "status.extra: 4112 entries > 64"),
-    ("top_level_list", lambda: decode_status(msgpack.packb([1])), "type", "status: top level is list, want map"),
+    ("top_level_list", lambda: decode_status(framed("status", msgpack.packb([1]))), "type", "status: top level is list, want map"),
     ("schema_version_long", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(v="9" * 30))),
-     "schema_version", "status: schema version 99999999999999999999, want 1"),
+     "schema_version", "status: schema version 99999999999999999999, want 2"),
     ("schema_version_missing", lambda: decode_weights(mutate(weights_bytes(), lambda o: o.pop("v"))),
-     "schema_version", "weights: schema version None, want 1"),
+     "schema_version", "weights: schema version None, want 2"),
     ("kind_long", lambda: decode_status(mutate(status_bytes(), lambda o: o.update(kind="y" * 30))),
      "kind", "kind 'yyyyyyyyyyyyyyyyyyyy', want 'status'"),
     ("missing_key", lambda: decode_status(mutate(status_bytes(), lambda o: o.pop("sps"))),

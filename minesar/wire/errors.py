@@ -27,6 +27,16 @@ REASONS: tuple[str, ...] = (
     "missing_tensor",  # weights: a tensor of the declared network is absent
     "unknown_tensor",  # weights: a tensor the declared network does not have
     "install",         # weights passed the wire check but the receiving policy refused them
+    "header",          # the frame's header (minesar.wire.frame): magic, kind code, flags or length wrong
+    "checksum",        # the frame's CRC32C does not match the message: damaged in transit
+    "trailing",        # bytes after one whole message (several glued together: the learner splits those)
+    # receivers' bounds (learner/service.py, actors/actor.py): a well-formed message it will not keep
+    "unknown_actor",   # no liveliness token within the grace
+    "held_bytes",      # the bytes held for actors without a token are at their bound
+    "held_ids",        # as many actors without a token are held as the bound allows
+    "too_many_actors",  # a liveliness token beyond the members bound
+    "status_ids",      # a status from an actor beyond the status table's bound
+    "superseded",      # weights replaced by newer ones before the actor read them (not an error)
 )
 
 

@@ -8,15 +8,20 @@ arrays travel as `minesar.wire.arrays` maps. Kinds:
   terminated, truncated, next_obs}, episodes[{agent, ret, length, arrived, collided,
   timeout, success}])
 - ``weights`` the learner's policy (run_id, version, stage, agents{agent: {net{name: array},
-  net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip]}, obs_norm{mean, var, count}}});
+  net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip]}, obs_norm{mean, var, count}}},
+  env: the run's env as `EnvConfig.to_wire` gives it, or nil);
   the net must be exactly the declared network (`net_layout`: every tensor's name, shape and
   dtype float32, from net_kwargs and the agent's spaces), so a message that passes the wire
   check always loads into a policy
 - ``status``  an actor's progress (run_id, actor_id, env_steps, episodes, sps,
   policy_version, time, extra{name: number})
 
+On the wire each map travels inside a 16-byte frame (`minesar.wire.frame`: magic, version,
+kind, length, CRC32C over the whole message), so damage that leaves valid msgpack is still
+refused (reason ``checksum``).
+
 Each ``decode_*`` takes the raw bytes (a Zenoh payload is ``ZBytes``: call
-``.to_bytes()`` first), checks size, msgpack limits, schema version, kind, exact key
+``.to_bytes()`` first), checks size, the frame and its CRC, msgpack limits, schema version, kind, exact key
 sets, types, dtypes, shapes against the agent's spaces, finiteness and ranges, and
 raises only `WireError` (``err.reason`` is a stable key for drop counters).
 Encoders run the same checks, so a sender learns of a bad message before sending.
@@ -35,9 +40,12 @@ from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
+from minesar.wire.frame import VERSION as _FRAME_VERSION
+from minesar.wire.frame import open_frame, seal, split_frames
 from minesar.wire.topics import validate_actor_id, validate_agent, validate_run_id
 
-SCHEMA_VERSION = 1
+# 2: the frame with its CRC32C (minesar.wire.frame); 1 was the bare msgpack map
+SCHEMA_VERSION = _FRAME_VERSION
 KINDS: tuple[str, ...] = ("traj", "weights", "status")
 MiB = 1024 * 1024
 # Size caps per kind (bytes of the whole encoded message). Mutate to reconfigure
@@ -56,7 +64,7 @@ TRAJ_ARRAYS: tuple[str, ...] = SEGMENT_ARRAYS
 _EPISODE_KEYS: tuple[str, ...] = ("agent", "ret", "length", "arrived", "collided", "timeout", "success")
 _KEYS = {
     "traj": frozenset(("v", "kind", "run_id", "actor_id", "agent", "policy_version", "stage", "arrays", "episodes")),
-    "weights": frozenset(("v", "kind", "run_id", "version", "stage", "agents")),
+    "weights": frozenset(("v", "kind", "run_id", "version", "stage", "agents", "env")),
     "status": frozenset(("v", "kind", "run_id", "actor_id", "env_steps", "episodes", "sps",
                          "policy_version", "time", "extra")),
 }
@@ -93,6 +101,9 @@ class WeightsMessage:
     version: int
     stage: int
     agents: dict[str, AgentWeights]
+    # the run's env (minesar.sim.env_config.EnvConfig.to_wire): actors build their envs from it.
+    # Checked here as plain data only; the actor validates it as an EnvConfig.
+    env: dict[str, Any] | None = None
 
 
 @dataclass
@@ -118,13 +129,10 @@ def _no_ext(code: int, data: bytes) -> Any:
 
 def _unpack(data: Any, kind: str, max_bytes: int | None, max_t: int) -> dict:
     limit = _max_bytes(kind, max_bytes)
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise WireError("type", f"payload is {type(data).__name__}, want bytes (ZBytes: call .to_bytes())")
-    if len(data) > limit:
-        raise WireError("too_large", f"{kind}: {len(data)} bytes > {limit}")
+    body = open_frame(data, kind, limit)  # type, size, header, CRC32C: before msgpack reads a byte
     try:
         obj = msgpack.unpackb(
-            data, raw=False, strict_map_key=True, use_list=True,
+            body, raw=False, strict_map_key=True, use_list=True,
             max_str_len=MAX_STR_LEN, max_bin_len=limit, max_ext_len=0, ext_hook=_no_ext,
             max_array_len=max(max_t, 1024), max_map_len=max(MAX_NET_TENSORS, len(AGENTS)) + 16,
         )
@@ -212,7 +220,7 @@ def _stage(v: Any) -> int:
 
 
 def _pack(obj: dict, kind: str, max_bytes: int | None) -> bytes:
-    out = msgpack.packb(obj, use_bin_type=True)
+    out = seal(kind, msgpack.packb(obj, use_bin_type=True))
     limit = _max_bytes(kind, max_bytes)
     if len(out) > limit:
         raise WireError("too_large", f"{kind}: encoded {len(out)} bytes > {limit}")
@@ -312,27 +320,12 @@ def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | No
 
 
 def split_messages(data: bytes, max_parts: int = 16) -> list[bytes]:
-    """The byte spans of the msgpack objects laid end to end in ``data`` (``[data]`` when it is
-    one object or not msgpack). The soak saw payloads that were two of our own trajectory
-    messages glued together (``ExtraData``), a transport artefact; each span is then decoded
-    and validated on its own, so a sender gains nothing it could not get by sending them apart."""
-    spans: list[bytes] = []
-    unpacker = msgpack.Unpacker(raw=False, max_buffer_size=max(len(data), 1), max_ext_len=0, ext_hook=_no_ext,
-                                strict_map_key=True, max_str_len=MAX_STR_LEN)
-    unpacker.feed(data)
-    start = 0
-    try:
-        for _ in unpacker:
-            end = unpacker.tell()
-            spans.append(bytes(data[start:end]))
-            start = end
-            if len(spans) > max_parts:
-                return [bytes(data)]
-    except Exception:  # not a sequence of whole objects
-        return [bytes(data)]
-    if start != len(data) or not spans:
-        return [bytes(data)]
-    return spans
+    """The whole messages laid end to end in ``data``, by their frames' length fields (``[data]``
+    when it is not several whole frames). The soak saw payloads that were two of our own
+    trajectory messages glued together, a transport artefact; each span is then decoded and
+    validated on its own (CRC included), so a sender gains nothing it could not get by sending
+    them apart."""
+    return split_frames(data, max_parts)
 
 
 # --------------------------------------------------------------------------- architecture
@@ -486,7 +479,7 @@ def _as_agent_weights(agent: str, w: AgentWeights | Mapping[str, Any]) -> AgentW
 
 def encode_weights(run_id: str, version: int, stage: int,
                    agents: Mapping[str, AgentWeights | Mapping[str, Any]], *,
-                   max_bytes: int | None = None) -> bytes:
+                   env: Mapping[str, Any] | None = None, max_bytes: int | None = None) -> bytes:
     """Encode the policy of each agent in ``agents`` (`AgentWeights` or a map with
     ``net`` {name: array}, ``net_kwargs`` {...}, ``obs_norm`` {mean, var, count}).
     Net values that are not numpy arrays go through ``np.asarray`` (CPU tensors work)."""
@@ -511,8 +504,17 @@ def encode_weights(run_id: str, version: int, stage: int,
             "obs_norm": {"mean": encode_array(mean), "var": encode_array(var), "count": float(norm.count)},
         }
     obj = {"v": SCHEMA_VERSION, "kind": "weights", "run_id": run_id,
-           "version": _int(version, "version"), "stage": _stage(stage), "agents": out}
+           "version": _int(version, "version"), "stage": _stage(stage), "agents": out,
+           "env": _env_map(env)}
     return _pack(obj, "weights", max_bytes)
+
+
+def _env_map(env: Any) -> dict[str, Any] | None:
+    if env is None:
+        return None
+    if not isinstance(env, Mapping):
+        raise WireError("type", f"weights.env: {type(env).__name__}, want map or nil")
+    return _check_jsonable(dict(env), "weights.env")
 
 
 def decode_weights(data: bytes, run_id: str | None = None, *,
@@ -551,7 +553,7 @@ def decode_weights(data: bytes, run_id: str | None = None, *,
         )
         _check_agent_weights(agent, net, norm, kwargs)
         agents[agent] = AgentWeights(net=net, net_kwargs=kwargs, obs_norm=norm)
-    return WeightsMessage(run_id=rid, version=version, stage=stage, agents=agents)
+    return WeightsMessage(run_id=rid, version=version, stage=stage, agents=agents, env=_env_map(obj["env"]))
 
 
 # --------------------------------------------------------------------------- status
