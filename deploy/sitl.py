@@ -155,7 +155,8 @@ class MineSITL:
         def handle(msg_id: int) -> int:
             if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
                 caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+                        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                        | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)  # deploy.params sends C-cast values
                 v.send(M.MAVLink_autopilot_version_message(caps, (1 << 24) | (15 << 16), 0, 0, 0, bytes(8), bytes(8),
                                                            bytes(8), 0, 0, v.system_id, bytes(18)))
                 return px4.ACCEPTED

@@ -11,6 +11,9 @@ What it enforces, as PX4 does on its offboard link:
   refused and counted by reason (``unsigned``, ``bad_signature``, ...), never acted on.
 - UAV setpoints go through ``CommandDecoder``, the decoder the training env uses; UGV setpoints
   are SET_POSITION_TARGET_LOCAL_NED with a body-frame velocity and a yaw rate.
+- Ground stations: the parameter protocol (``deploy.params``) over the vehicle's real settings
+  (``COM_OF_LOSS_T``, rate / speed limits, ...); MISSION_REQUEST_LIST answered with MISSION_COUNT 0
+  (no missions), a mission upload refused (MISSION_ACK UNSUPPORTED).
 Clock: the vehicle's boot time in ms (simulated time), so rules hold at any ``--speed``.
 """
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
 from deploy.link import UdpLink
+from deploy.params import Param, ParamServer
 from minesar.mavlink import FrameReader, FrameWriter
 from minesar.mavlink.commands import CommandDecoder, RateThrustCommand
 from minesar.sim.ugv import UGVVelocity
@@ -32,6 +36,20 @@ _BODY_FRAMES = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_B
 _POS_IGNORE = 1 | 2 | 4
 _YAW_RATE_IGNORE = 2048
 MOTORS_OFF = RateThrustCommand(0.0, 0.0, 0.0, 0.0)
+_S = M  # SYS_STATUS sensor bits: only what the simulated vehicle really has (docs/deploy.md)
+_UAV_SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | _S.MAV_SYS_STATUS_SENSOR_PROXIMITY | _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+                | _S.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH | _S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | _S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_UGV_SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | _S.MAV_SYS_STATUS_SENSOR_PROXIMITY | _S.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH
+                | _S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+# Health is a "no failure" bitmap (MAVLink: 0 = error). There is no fence, so no fence breach:
+# the GEOFENCE health bit stays set with the fence neither present nor enabled, as ArduPilot
+# reports it (libraries/GCS_MAVLink/GCS.cpp); ground stations (MAVProxy) read a cleared bit as
+# "fence breach".
+_NO_FAILURE = _S.MAV_SYS_STATUS_GEOFENCE
 
 
 class Vehicle:
@@ -46,9 +64,32 @@ class Vehicle:
         self.decoder = CommandDecoder(target_system=system_id, target_component=1)  # frames already authenticated
         self.loss_timeout_ms = loss_timeout_s * 1000.0
         self.max_speed, self.max_yaw_rate = max_speed, max_yaw_rate
+        self.speed_limit, self.yaw_rate_limit = max_speed, max_yaw_rate  # UGV: settable, within the physical maxima
+        self.rate_limits = [math.radians(220.0), math.radians(220.0), math.radians(200.0)]  # UAV: PX4's defaults
         self.statustext: Callable[[str, int], None] = lambda text, sev: None  # set by the world
         self.accepted_setpoints = 0
+        self.params = ParamServer(self._parameters(), self.send)
         self.reset()
+
+    def _parameters(self) -> list[Param]:
+        """The vehicle's settings, named as PX4 names them; each changes what the vehicle does."""
+        def attr(name: str, scale: float = 1.0) -> tuple[Callable[[], float], Callable[[float], None]]:
+            return (lambda: getattr(self, name) * scale), (lambda v: setattr(self, name, v / scale))
+        ps = [Param("MAV_SYS_ID", lambda: self.system_id, integer=True, doc="MAVLink system id (read-only)"),
+              Param("MAV_TYPE", lambda: self.mav_type, integer=True, doc="MAV_TYPE (read-only)"),
+              Param("COM_OF_LOSS_T", *attr("loss_timeout_ms", 1e-3), minimum=0.1, maximum=60.0,
+                    doc="s without setpoints after which OFFBOARD fails over to HOLD")]
+        if self.name == "uav":
+            for k, axis in enumerate(("ROLL", "PITCH", "YAW")):
+                ps.append(Param(f"MC_{axis}RATE_MAX", (lambda k=k: math.degrees(self.rate_limits[k])),
+                                (lambda v, k=k: self.rate_limits.__setitem__(k, math.radians(v))),
+                                minimum=1.0, maximum=1800.0, doc=f"deg/s, limit on commanded {axis.lower()} rate"))
+        else:
+            ps.append(Param("RO_SPEED_LIM", *attr("speed_limit"), minimum=0.0, maximum=self.max_speed,
+                            doc="m/s, limit on commanded forward speed (<= the vehicle's maximum)"))
+            ps.append(Param("RO_YAW_RATE_LIM", *attr("yaw_rate_limit", 180.0 / math.pi), minimum=0.0,
+                            maximum=math.degrees(self.max_yaw_rate), doc="deg/s, limit on commanded yaw rate"))
+        return ps
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -85,9 +126,15 @@ class Vehicle:
         """What the autopilot executes now: a setpoint, ``None`` for HOLD, motors off when disarmed."""
         if not self.armed:
             return MOTORS_OFF if self.name == "uav" and self.in_flight else None
-        if self.offboard and self.setpoint is not None:
-            return self.setpoint
-        return None
+        sp = self.setpoint
+        if not self.offboard or sp is None:
+            return None
+        if isinstance(sp, RateThrustCommand):
+            lr, lp, ly = self.rate_limits
+            return RateThrustCommand(max(-lr, min(lr, sp.roll_rate)), max(-lp, min(lp, sp.pitch_rate)),
+                                     max(-ly, min(ly, sp.yaw_rate)), sp.thrust)
+        return UGVVelocity(max(-self.speed_limit, min(self.speed_limit, sp.speed)),
+                           max(-self.yaw_rate_limit, min(self.yaw_rate_limit, sp.yaw_rate)))
 
     # ------------------------------------------------------------------ receive
     def receive(self, now_ms: float) -> None:
@@ -101,6 +148,15 @@ class Vehicle:
             if m.target_system not in (0, self.system_id):
                 return
             self._command(m, now_ms)
+        elif t == "FILE_TRANSFER_PROTOCOL":
+            if m.target_system in (0, self.system_id):
+                self._ftp_nak(m)
+        elif t.startswith(("PARAM_", "MISSION_")):
+            if getattr(m, "target_system", 0) not in (0, self.system_id) \
+                    or getattr(m, "target_component", 0) not in (0, 1):
+                return
+            if not self.params.handle(m):
+                self._mission(m)
         elif t == "SET_ATTITUDE_TARGET":
             if self.name != "uav":
                 self.refused["setpoint_for_other_vehicle"] += 1
@@ -138,6 +194,28 @@ class Vehicle:
             speed = max(-self.max_speed, min(self.max_speed, m.vx))  # a unicycle: vy, vz cannot be followed
             return UGVVelocity(speed, max(-self.max_yaw_rate, min(self.max_yaw_rate, rate)))
         return None
+
+    def _mission(self, m: mavlink2.MAVLink_message) -> None:
+        """No missions (of any type: mission, fence, rally): an empty list, uploads refused."""
+        t, src = m.get_type(), (m.get_srcSystem(), m.get_srcComponent())
+        if t == "MISSION_REQUEST_LIST":
+            self.send(M.MAVLink_mission_count_message(*src, 0, m.mission_type))
+        elif t == "MISSION_COUNT":
+            self.send(M.MAVLink_mission_ack_message(*src, M.MAV_MISSION_UNSUPPORTED, m.mission_type))
+        elif t == "MISSION_CLEAR_ALL":
+            self.send(M.MAVLink_mission_ack_message(*src, M.MAV_MISSION_ACCEPTED, m.mission_type))
+
+    def _ftp_nak(self, m: mavlink2.MAVLink_message) -> None:
+        """No MAVLink FTP: every request gets a NAK (FileNotFound for an open, else UnknownCommand),
+        so a ground station that tries FTP first (MAVProxy's parameter download) falls back at once
+        instead of waiting for its timeout."""
+        req = bytes(m.payload)
+        seq, session, opcode = int.from_bytes(req[0:2], "little"), req[2], req[3]
+        error = 10 if opcode in (4, 6, 7) else 7  # OpenFileRO / OpenFileWO / CreateFile: FileNotFound
+        nak = bytearray(251)
+        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        nak[2], nak[3], nak[4], nak[5], nak[12] = session, 129, 1, opcode, error  # opcode 129 = NAK, size 1
+        self.send(M.MAVLink_file_transfer_protocol_message(0, m.get_srcSystem(), m.get_srcComponent(), list(nak)))
 
     def _command(self, m: mavlink2.MAVLink_message, now_ms: float) -> None:
         cmd = m.command
@@ -215,11 +293,8 @@ class Vehicle:
         self.send(M.MAVLink_heartbeat_message(self.mav_type, M.MAV_AUTOPILOT_PX4, base, self.mode, state, 3))
 
     def sys_status(self) -> None:
-        s = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-             | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_LASER_POSITION
-             | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-             | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-        health = s if not self.crashed else 0
+        s = _UAV_SENSORS if self.name == "uav" else _UGV_SENSORS
+        health = (s if not self.crashed else 0) | _NO_FAILURE
         self.send(M.MAVLink_sys_status_message(s, s, health, 100, 16000, -1, 100, 0, 0, 0, 0, 0, 0, 0, 0, 0))
 
     def extended_sys_state(self) -> None:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) and install the project with its dev, tensorboard, bench and deploy
+# Create .venv (if missing) and install the project with its dev, tensorboard, bench, deploy and gcs
 # extras (MINESAR_EXTRAS overrides the list, e.g. MINESAR_EXTRAS=dev for a lean install).
 # Sourced by test.sh and launch_local.sh so both work on a fresh clone.
 set -euo pipefail
@@ -16,6 +16,6 @@ if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
     "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
     # torch first and pinned, so nothing can pull a CUDA build.
     "$VENV/bin/python" -m pip install -q "torch==2.13.0"
-    "$VENV/bin/python" -m pip install -q -e "$ROOT[${MINESAR_EXTRAS:-dev,tensorboard,bench,deploy}]"
+    "$VENV/bin/python" -m pip install -q -e "$ROOT[${MINESAR_EXTRAS:-dev,tensorboard,bench,deploy,gcs}]"
     touch "$STAMP"
 fi
