@@ -25,7 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     from minesar.machine import default_layout
     ap = argparse.ArgumentParser(prog="python -m learner", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", default="configs/paper.yaml", help="trainer config YAML (default: %(default)s)")
+    ap.add_argument("--config", default=None,
+                    help="trainer config YAML (default: the paper's table, learner/configs/paper.yaml)")
     ap.add_argument("--run-id", default=None, help="run name; output goes to RUNS_DIR/RUN_ID (default: a timestamp)")
     ap.add_argument("--runs-dir", default="runs", help="parent folder of runs (default: %(default)s)")
     ap.add_argument("--resume", action="store_true", help="continue the run from runs/RUN_ID/checkpoints/latest.pt")
@@ -76,8 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_run_config(args: argparse.Namespace):
-    from learner.config import load_config
-    cfg = load_config(args.config)
+    from learner.config import DEFAULT_CONFIG, load_config
+    cfg = load_config(args.config or DEFAULT_CONFIG)
     if args.resume and args.run_id:
         used = Path(args.runs_dir) / args.run_id / "config.yaml"
         if used.is_file():

@@ -20,6 +20,10 @@ import yaml
 from minesar.sim.spec import AGENTS
 from learner.schedule import SCHEDULES
 
+# The paper's hyperparameter table, the default --config: package data (pyproject.toml), so a wheel install
+# finds it; configs/paper.yaml in a checkout is a link here.
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
+
 
 def _p(default: Any, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
        hi_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:

@@ -3,7 +3,7 @@ only where they say, and are exploration-hard in the sense claimed: from the for
 start altitude the UAV's observation is the same whichever branch holds the victim."""
 import pytest
 
-from minesar.sim.layout import BUILTIN_LAYOUTS, CONFIG_DIR, load_layout, validate
+from minesar.sim.layout import BUILTIN_LAYOUTS, LAYOUT_DIR, load_layout, validate
 from minesar.sim.visibility import ForkViewer, branch_visible
 from minesar.sim.world import MineWorld
 
@@ -37,7 +37,7 @@ def test_hard_worlds_differ_from_their_base_only_in_start_altitude(hard, base):
 
 def test_hard_is_the_ablation_layout_of_the_committed_runs():
     """docs/results/stage1.md's low-start ablation ran on ablation-low-start.yaml: `hard` is it."""
-    assert _fields("hard") == _fields(str(CONFIG_DIR / "ablation-low-start.yaml"))
+    assert _fields("hard") == _fields(str(LAYOUT_DIR / "ablation-low-start.yaml"))
 
 
 @pytest.mark.parametrize("name", ["hard", "hard-complex"])

@@ -20,7 +20,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "layouts"
+# the builtin layouts: package data (pyproject.toml), so a wheel install finds them; configs/layouts in a
+# checkout is a link here
+LAYOUT_DIR = Path(__file__).resolve().parent / "layouts"
 # original / complex: the paper's training and generalisation worlds. hard / hard-complex: the same two
 # geometries with the UAV starting low, where the victim's branch cannot be told from the fork centre
 # (exploration matters; minesar.sim.visibility). docs/world.md has the table of what differs and why.
@@ -296,7 +298,7 @@ def load_layout(spec: str | Path | Layout, **overrides: Any) -> Layout:
             base["generator"] = dataclasses.asdict(spec.generator)
         source = spec.name
     else:
-        path = CONFIG_DIR / f"{spec}.yaml" if str(spec) in BUILTIN_LAYOUTS else Path(spec)
+        path = LAYOUT_DIR / f"{spec}.yaml" if str(spec) in BUILTIN_LAYOUTS else Path(spec)
         if not path.is_file():
             raise LayoutError(f"layout {spec!r}: not a builtin ({', '.join(BUILTIN_LAYOUTS)}) and no such file {path}")
         try:
