@@ -79,6 +79,37 @@ def test_verify_detects_a_changed_model(exported, tmp_path) -> None:
         load_manifest(bad, check_hashes=False)
 
 
+def test_a_graph_that_disagrees_with_torch_is_refused_and_no_manifest_written(tmp_path, monkeypatch) -> None:
+    """The parity gate: ONNX graphs that are off (UAV by 1e-3, well inside a loose tolerance; UGV by
+    one action index) are refused with both reasons, and the folder gets no manifest."""
+    import torch
+
+    import deploy.export as ex
+
+    real = ex._exportable
+
+    class Off(torch.nn.Module):
+        def __init__(self, inner: torch.nn.Module, n_actions: int) -> None:
+            super().__init__()
+            self.inner, self.n = inner, n_actions
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            out = self.inner(obs)
+            return (out + 1e-3).clamp(-1.0, 1.0) if out.is_floating_point() else (out + 1) % self.n
+
+    def off_exportable(policy):
+        return Off(real(policy), policy.action_spec.dim).eval()
+
+    monkeypatch.setattr(ex, "_exportable", off_exportable)
+    out = tmp_path / "off"
+    with pytest.raises(ManifestError, match="export parity failed") as e:
+        export(MODEL, out, parity_observations=300)
+    msg = str(e.value)
+    assert "uav: max |onnx - torch| = 0.001 > 1e-05" in msg
+    assert "ugv: 300 of 300 actions differ" in msg
+    assert {p.name for p in out.iterdir()} == {"uav.onnx", "ugv.onnx"}   # no manifest.json, no .tmp
+
+
 @pytest.mark.parametrize("make_bad, needle", [
     (lambda d: None, "not found"),                                   # missing folder
     (lambda d: d.mkdir(), "no uav.pt"),                              # empty folder
