@@ -14,6 +14,11 @@ Per vehicle, the bridge
   gives up (exit code 3) when a vehicle is silent for ``lost_s``.
 Episodes follow the SITL's STATUSTEXT announcements ("ep K ready|start|end ..."); a vehicle that
 never announces is flown as one sortie. No torch: onnxruntime, pymavlink, numpy.
+
+The autopilot is recognised from its HEARTBEAT (``deploy.autopilot``): PX4 is flown in OFFBOARD;
+ArduCopter in GUIDED_NOGPS after the bridge has checked (and if need be set, through the
+parameter protocol) GUID_OPTIONS bit 3 and ATC_ANGLE_BOOST = 0. If they cannot be set it
+refuses to fly (``VehicleRefused``), because the same thrust would mean something else.
 """
 from __future__ import annotations
 
@@ -28,6 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
+from deploy.autopilot import PX4, Profile, profile_for
 from deploy.link import UdpLink
 from deploy.manifest import UGV_FRAME, UGV_TYPE_MASK, load_manifest, ugv_command_table
 from deploy.runtime import OnnxPolicy
@@ -43,10 +49,15 @@ BRIDGE_SYSTEM, BRIDGE_COMPONENT = 255, M.MAV_COMP_ID_ONBOARD_COMPUTER
 _ANNOUNCE = re.compile(r"^ep (\d+) (ready|start|end)\b ?(.*)$")
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
+PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
 
 
 class VehicleLost(RuntimeError):
     """A vehicle stopped talking (or never started)."""
+
+
+class VehicleRefused(RuntimeError):
+    """The bridge will not fly this vehicle as configured (unknown autopilot, a setting it needs)."""
 
 
 @dataclass
@@ -70,6 +81,13 @@ class VehicleSide:
     requested_mode: int | None = None  # the DO_SET_MODE awaiting its ACK
     setpoints_sent: int = 0
     stale_reported: bool = False
+    profile: Profile | None = None    # from the first autopilot HEARTBEAT
+    params: dict[str, float] | None = None  # PARAM_VALUEs heard (name -> value)
+    params_ok: bool = False           # the profile's required parameters are as needed
+    param_attempts: int = 0
+    param_asked: float = 0.0
+    streams_asked: float = 0.0
+    last_text: str = ""
 
 
 class FlightBridge:
@@ -121,6 +139,10 @@ class FlightBridge:
         if self.tlog:
             self.tlog.write(frame)
 
+    def _request_mode(self, side: VehicleSide, mode: int) -> None:
+        side.requested_mode = mode
+        self._command(side, px4.CMD_DO_SET_MODE, *side.profile.mode_params(mode))
+
     def _command(self, side: VehicleSide, cmd: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         msg = M.MAVLink_command_long_message(side.system_id, 1, cmd, 0, *p)
@@ -155,19 +177,39 @@ class FlightBridge:
         side.heard = time.monotonic()
         t = m.get_type()
         if t == "HEARTBEAT":
+            if m.autopilot == M.MAV_AUTOPILOT_INVALID or m.get_srcComponent() != 1:
+                return  # another component of that system (camera, companion, ...)
+            if side.profile is None:
+                side.profile = profile_for(m)
+                if side.profile is None:
+                    raise VehicleRefused(f"{side.name} (system {side.system_id}): autopilot {m.autopilot} is neither "
+                                         f"PX4 ({M.MAV_AUTOPILOT_PX4}) nor ArduPilot ({M.MAV_AUTOPILOT_ARDUPILOTMEGA})")
+                if side.profile is not PX4:
+                    self.log(f"[bridge] {side.name}: {side.profile.name} (MAV_TYPE {m.type}), flying in "
+                             f"{side.profile.mode_names(side.profile.fly_mode)}")
             side.armed = bool(m.base_mode & px4.BASE_ARMED)
             if side.mode != m.custom_mode and side.mode != -1:
-                self.log(f"[bridge] {side.name} mode {px4.mode_name(m.custom_mode)}{' armed' if side.armed else ''}")
+                self.log(f"[bridge] {side.name} mode {side.profile.mode_names(m.custom_mode)}"
+                         f"{' armed' if side.armed else ''}")
             side.mode = m.custom_mode  # offboard_done comes from our own request's ACK: a heartbeat may be stale
-            if not self.announced and side.armed and side.mode == px4.MODE_OFFBOARD:
+            if not self.announced and side.armed and side.mode == side.profile.fly_mode:
                 self.running = True
         elif t == "COMMAND_ACK":
             if m.command == px4.CMD_ARM_DISARM and m.result == px4.ACCEPTED and side.sending:
                 side.armed = True  # the bridge only ever asks to arm
-            if m.command == px4.CMD_DO_SET_MODE:
-                if m.result == px4.ACCEPTED and side.requested_mode == px4.MODE_OFFBOARD and side.sending:
+            if m.command == px4.CMD_DO_SET_MODE and side.profile is not None:
+                if m.result == px4.ACCEPTED and side.requested_mode == side.profile.fly_mode and side.sending:
                     side.offboard_done = True
                 side.requested_mode = None
+        elif t == "PARAM_VALUE":
+            if side.params is None:
+                side.params = {}
+            side.params[m.param_id] = float(m.param_value)  # ArduPilot sends values C-cast
+        elif t == "PARAM_ERROR":
+            req = next((r for r in side.profile.required if r.name == m.param_id), None) if side.profile else None
+            if req is not None and m.error in (M.MAV_PARAM_ERROR_READ_ONLY, M.MAV_PARAM_ERROR_PERMISSION_DENIED,
+                                               M.MAV_PARAM_ERROR_DOES_NOT_EXIST):
+                raise VehicleRefused(self._param_refusal(side, req, f"the vehicle answered PARAM_ERROR {m.error}"))
         elif t == "STATUSTEXT":
             self._on_status(side, m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
         else:
@@ -219,9 +261,11 @@ class FlightBridge:
                     if text.startswith(f"{name} arrived") or text.startswith(f"{name} collided") \
                             or text.startswith(f"{name} episode over"):
                         if s.sending and text.startswith(f"{name} arrived"):
-                            s.requested_mode = px4.MODE_HOLD
-                            self._command(s, px4.CMD_DO_SET_MODE, px4.BASE_CUSTOM, px4.MAIN_AUTO, px4.AUTO_LOITER)
+                            self._request_mode(s, s.profile.hold_mode)
                         s.sending = False
+            elif side.profile is not PX4 and text != side.last_text:  # ArduPilot's own messages (PreArm: ...)
+                side.last_text = text
+                self.log(f"[{side.name}] {text}")
             return
         self.announced = True
         k, what, rest = int(mt.group(1)), mt.group(2), mt.group(3)
@@ -247,19 +291,66 @@ class FlightBridge:
                          f"| {ok}/{n} = {ok / n:.1%}")
 
     # ------------------------------------------------------------------ loop
+    def _param_refusal(self, side: VehicleSide, req, why: str) -> str:
+        have = (side.params or {}).get(req.name)
+        now = "never reported" if have is None else f"is {have:g}"
+        want = req.fix(have if have is not None else 0.0)
+        return (f"{side.name} ({side.profile.name}): {req.name} {now} and could not be set to {want:g} ({why}). "
+                f"{req.why}. Refusing to fly: set it on the vehicle (e.g. MAVProxy: param set {req.name} {want:g})")
+
+    def _preflight(self, side: VehicleSide) -> None:
+        """What a profile needs before the first setpoint: telemetry streams, required parameters."""
+        prof, now = side.profile, time.monotonic()
+        if prof is None:
+            return
+        if prof.streams and not self._fresh(side) and now - side.streams_asked > 2 * RETRY_S:
+            side.streams_asked = now
+            interval_us = 1e6 / float(self.manifest["control_hz"])
+            for msg_id in prof.streams:
+                self._command(side, px4.CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval_us)
+        if side.params_ok or not prof.required or now - side.param_asked < RETRY_S:
+            return
+        seen = side.params or {}
+        missing = [r for r in prof.required if not (r.name in seen and r.ok(seen[r.name]))]
+        if not missing:
+            side.params_ok = True
+            self.log(f"[bridge] {side.name}: " + ", ".join(f"{r.name}={seen[r.name]:g}" for r in prof.required))
+            return
+        if side.param_attempts >= PARAM_ATTEMPTS:
+            r = missing[0]
+            why = "no PARAM_VALUE answered" if r.name not in seen else "the vehicle kept the old value"
+            raise VehicleRefused(self._param_refusal(side, r, f"{why} within {PARAM_ATTEMPTS * RETRY_S:g} s"))
+        for r in missing:
+            if r.name in seen:  # set from the value read, so other bits (GUID_OPTIONS) are kept
+                kind = M.MAV_PARAM_TYPE_INT32 if r.integer else M.MAV_PARAM_TYPE_REAL32
+                msg = M.MAVLink_param_set_message(side.system_id, 1, r.name.encode(), r.fix(seen[r.name]), kind)
+            else:
+                msg = M.MAVLink_param_request_read_message(side.system_id, 1, r.name.encode(), -1)
+            self._send(side, side.writer.pack(msg))
+        side.param_attempts += 1
+        side.param_asked = now
+
     def _sequence(self, side: VehicleSide) -> None:
-        """Arm, then OFFBOARD once the vehicle has seen a setpoint stream (retries every 0.5 s)."""
+        """Arm and switch to the profile's flying mode (retries every 0.5 s). PX4: arm once setpoints
+        stream, then OFFBOARD (it refuses OFFBOARD without them). ArduPilot: GUIDED_NOGPS, then arm."""
+        prof = side.profile
+        if prof is None or (prof.required and not side.params_ok):
+            return
         if not side.sending or time.monotonic() - side.last_request < RETRY_S:
             return
-        if side.offboard_done and not self.running and side.mode != px4.MODE_OFFBOARD \
+        if side.offboard_done and not self.running and side.mode != prof.fly_mode \
                 and time.monotonic() - side.last_request > 4 * RETRY_S:
             side.offboard_done = False  # fell out before the start (e.g. a failsafe while waiting): ask again
-        if not side.armed:
+        if prof.mode_before_arm:
+            if not side.offboard_done:
+                self._request_mode(side, prof.fly_mode)
+            elif not side.armed:
+                self._command(side, px4.CMD_ARM_DISARM, 1.0)
+        elif not side.armed:
             if side.setpoints_sent > 0:
                 self._command(side, px4.CMD_ARM_DISARM, 1.0)
         elif not side.offboard_done and side.setpoints_sent >= 3:
-            side.requested_mode = px4.MODE_OFFBOARD
-            self._command(side, px4.CMD_DO_SET_MODE, px4.BASE_CUSTOM, px4.MAIN_OFFBOARD)
+            self._request_mode(side, prof.fly_mode)
 
     def _check_links(self, started: float) -> None:
         now = time.monotonic()
@@ -300,6 +391,8 @@ class FlightBridge:
                 self._act_ugv(*self._ugv_pending)
             self._check_links(started)
             for s in self.sides.values():
+                if s.heard is not None:
+                    self._preflight(s)
                 if self._fresh(s):
                     self._sequence(s)
             if self.episodes_wanted is not None and len(self.results) >= self.episodes_wanted:

@@ -8,7 +8,9 @@ builds each observation from received telemetry only, runs the models in onnxrun
 torch), streams setpoints at the telemetry tick rate (the manifest's control rate), arms,
 enters OFFBOARD, holds the UAV when it arrives, and stops sending when telemetry is older
 than --stale-s so the vehicle's failsafe takes over. Without --ugv only the UAV is flown.
-Exit codes: 0 done, 2 bad input, 3 a vehicle was lost (or never heard).
+Exit codes: 0 done, 2 bad input, 3 a vehicle was lost (or never heard), 4 the bridge refuses to
+fly a vehicle (an autopilot it does not know; ArduCopter's GUID_OPTIONS / ATC_ANGLE_BOOST that
+cannot be set).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lost-s", type=float, default=3.0, help="silence after which a vehicle counts as lost (s)")
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="wait this long for the vehicles (s)")
     args = ap.parse_args(argv)
-    from deploy.bridge import FlightBridge, VehicleLost
+    from deploy.bridge import FlightBridge, VehicleLost, VehicleRefused
     from deploy.cli import stop_on_signals
     from deploy.link import read_signing_key
     if args.episodes is not None and args.episodes < 1:
@@ -53,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     except VehicleLost as e:
         print(f"error: {e}", file=sys.stderr)
         summary, code = bridge.summary(), 3
+    except VehicleRefused as e:
+        print(f"error: {e}", file=sys.stderr)
+        summary, code = bridge.summary(), 4
     finally:
         bridge.close()
     if args.json:
