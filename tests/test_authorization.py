@@ -41,6 +41,11 @@ def _learner(endpoint: str, users_file: str, authorize: bool, out, stop) -> None
     t0 = time.monotonic()
     while not stop.is_set() and time.monotonic() - t0 < 40:
         pub.put(b"learner")
+        # every queryable on weights that the learner can reach answers (its own says b"learner"):
+        # a forged answer here is an actor's queryable and reply that the access control let in
+        for r in s.get(f"minesar/{RUN}/weights", target=zenoh.QueryTarget.ALL, timeout=0.5):
+            if r.ok is not None:
+                out.put(("reply", str(r.ok.key_expr), r.ok.payload.to_bytes()))
         time.sleep(0.2)
     s.close()
 
@@ -114,6 +119,8 @@ def test_actor_may_not_publish_weights_or_speak_for_another_actor(tmp_path):
     # ... and nothing forged reached the learner
     assert not [x for x in seen if x[2] == b"forged"], [x[:2] for x in seen if x[2] == b"forged"]
     assert ("token", f"minesar/{RUN}/alive/alice-7") not in keys
+    # the learner's own queries on weights were answered, by the learner alone (no actor's queryable/reply)
+    assert ("reply", f"minesar/{RUN}/weights", b"learner") in seen
     # the actor still reads the learner's weights, from the publisher and the queryable
     assert latest == b"learner" and b"learner" in weights_seen
 
@@ -123,7 +130,27 @@ def test_without_access_control_the_same_actor_gets_through(tmp_path):
     seen, _ = run_pair(tmp_path, authorize=False)
     forged = {key for kind, key, data in seen if data == b"forged"}
     assert f"minesar/{RUN}/weights" in forged and f"minesar/{RUN}/traj/uav/alice-0" in forged
+    assert ("reply", f"minesar/{RUN}/weights", b"forged") in seen        # the actor's queryable answered
     assert ("token", f"minesar/{RUN}/alive/alice-7", b"") in seen
+
+
+def test_no_actor_may_declare_a_queryable_or_reply():
+    """The queryable and reply half of the rule, each on its own: the end-to-end test above sees
+    a forged answer only when both are let in (a declared queryable whose replies are dropped, or
+    replies without a queryable, reach nobody), so the config itself must allow neither to any
+    actor, on any key; and on weights only subscribing and querying."""
+    acl = access_control(["alice", "bob"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    for pol in acl["policies"]:
+        for rid in pol["rules"]:
+            r = rules[rid]
+            if "ingress" not in r["flows"] or r["permission"] != "allow":
+                continue
+            assert not {"declare_queryable", "reply"} & set(r["messages"]), (pol["id"], rid)
+            if any(k.endswith("/weights") for k in r["key_exprs"]):
+                assert set(r["messages"]) == {"declare_subscriber", "query"}, (pol["id"], rid)
+    assert rules["actor-reads-weights"]["key_exprs"] == ["minesar/*/weights"]
+    assert acl["default_permission"] == "deny"
 
 
 def test_dictionary_users_and_actor_ids(tmp_path):
