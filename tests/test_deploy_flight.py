@@ -2,6 +2,8 @@
 and what happens when either side is killed."""
 from __future__ import annotations
 
+import os
+import selectors
 import socket
 import subprocess
 import sys
@@ -136,17 +138,57 @@ def _spawn(args: list[str]) -> subprocess.Popen:
                             text=True)
 
 
+_UNREAD: dict[int, bytes] = {}  # pid -> output read past the line a _wait_line returned at
+
+
 def _wait_line(p: subprocess.Popen, needle: str, timeout: float) -> list[str]:
-    lines: list[str] = []
+    """The child's output lines up to the first that holds ``needle``; AssertionError after
+    ``timeout`` seconds however silent the child is (select on the pipe, never a blocking
+    readline), or as soon as it closes its output. Output past that line is kept for the next
+    call; the text wrapper of ``p.stdout`` is never read, so ``communicate`` still works."""
+    fd = p.stdout.fileno()
+    buf = _UNREAD.pop(p.pid, b"")
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = p.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if needle in line:
-            return lines
-    raise AssertionError(f"{needle!r} not seen in {timeout} s: {''.join(lines)[-2000:]}")
+    with selectors.DefaultSelector() as sel:
+        sel.register(fd, selectors.EVENT_READ)
+        while True:
+            lines = buf.split(b"\n")
+            for i, line in enumerate(lines[:-1]):
+                if needle.encode() in line:
+                    _UNREAD[p.pid] = b"\n".join(lines[i + 1:])
+                    return [x.decode(errors="replace") + "\n" for x in lines[:i + 1]]
+            left = deadline - time.monotonic()
+            if left <= 0 or not sel.select(left):
+                why = f"not seen in {timeout} s"
+                break
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                why = f"not seen before the child closed its output (exit {p.poll()})"
+                break
+            buf += chunk
+    raise AssertionError(f"{needle!r} {why}: {buf.decode(errors='replace')[-2000:]}")
+
+
+def test_wait_line_has_a_real_timeout() -> None:
+    """A silent child fails the wait in its timeout, not pytest's 300 s; lines split across
+    writes are found; what follows the line is there for the next wait."""
+    code = ("import sys, time; sys.stdout.write('ab'); sys.stdout.flush(); time.sleep(0.3); "
+            "print('c ready'); print('next'); sys.stdout.flush(); time.sleep(60)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _wait_line(p, "ready", 10) == ["abc ready\n"]
+        assert _wait_line(p, "next", 1) == ["next\n"]
+        t = time.monotonic()
+        with pytest.raises(AssertionError, match="'never' not seen in 1.0 s"):
+            _wait_line(p, "never", 1.0)
+        assert time.monotonic() - t < 3
+    finally:
+        p.kill()
+        p.wait()
+    done = subprocess.Popen([sys.executable, "-c", "print('bye')"], stdout=subprocess.PIPE, text=True)
+    with pytest.raises(AssertionError, match=r"before the child closed its output \(exit"):
+        _wait_line(done, "never", 30)
+    done.wait()
 
 
 def test_killing_the_bridge_leaves_a_holding_vehicle(exported_policy) -> None:
