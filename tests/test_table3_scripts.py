@@ -161,3 +161,15 @@ def test_plot_table3_bands_and_figures(tmp_path):
     assert pt.main(["--results", str(d), "--out-dir", str(tmp_path / "png")]) == 0
     for f in ("fig4_uav_reward.png", "fig5_two_stage_vs_simultaneous.png"):
         assert (tmp_path / "png" / f).stat().st_size > 10_000
+
+
+def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
+    """README.md's Table III block and docs/results/table3.md, regenerated from
+    docs/results/table3/*.json by experiments.table3, are byte for byte what is committed."""
+    root = Path(__file__).resolve().parents[1]
+    res = table3.load_results(root / "docs" / "results" / "table3")
+    assert len(res.evals) >= 60 and len(res.runs) >= 16
+    readme = (root / "README.md").read_text()
+    i, j = readme.index(table3.BEGIN), readme.index(table3.END) + len(table3.END)
+    assert readme[i:j] == table3.readme_block(res)
+    assert (root / "docs" / "results" / "table3.md").read_text() == table3.table3_markdown(res, "docs/results/table3")
