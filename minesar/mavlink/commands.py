@@ -1,4 +1,4 @@
-"""The UAV action -> MAVLink command contract (DESIGN.md section 3).
+"""The UAV action -> MAVLink command contract (docs/design.md section 3).
 
 Every UAV action in [-1, 1]^4 becomes a MAVLink 2 SET_ATTITUDE_TARGET (#82) with
 ``type_mask = 128`` (attitude ignored, body rates and thrust used), body rates in rad/s and a

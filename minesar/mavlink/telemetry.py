@@ -1,5 +1,5 @@
 """Observation telemetry as a real vehicle streams it, so one observation builder serves both
-the simulator and a real flight bridge (DESIGN.md section 3).
+the simulator and a real flight bridge (docs/design.md section 3).
 
 Messages (MAVLink 2, pymavlink ``common`` dialect) and their quantisation on the wire:
 

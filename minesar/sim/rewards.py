@@ -2,7 +2,7 @@
 
 The paper pays alpha (UAV) and c_r1, c_r2 (UGV) *every step* a condition holds. Read
 literally, a UAV hovering next to the victim earns up to alpha=5000 a step, far more
-than r_arrive=7000 once, so the optimal policy never arrives (DESIGN.md section 5).
+than r_arrive=7000 once, so the optimal policy never arrives (docs/design.md section 5).
 The default ``shaping="potential"`` pays the *change* of the same expressions
 (Ng, Harada & Russell 1999): the totals keep the paper's magnitudes (5000 for
 approaching the victim from the fork, 4000 + 8000 for the UGV's progress) and the
