@@ -4,7 +4,7 @@ Why: Zenoh's BLOCK congestion control only holds an actor once every buffer betw
 the learner is full, and on one machine those buffers (the publisher's queue, the loopback
 socket, the subscriber's) hold tens of megabytes: hundreds of segments, many updates' worth.
 What the learner reads from there is older than ``max_policy_lag`` and is dropped as stale
-(the 30-minute soak: 70 % of all samples). An actor that stops stepping after ``budget`` env
+(most of it, in the soak without pacing). An actor that stops stepping after ``budget`` env
 steps on one policy version, until the learner's next weights come, keeps what is in flight
 near what the learner will use. ``patience_s`` bounds the wait, so a lost weights message or
 a learner that needs more than this actor's budget cannot stall the fleet.
@@ -13,13 +13,14 @@ The budget is the fleet's: each actor takes its share (`fleet_share`) of
 ``--fleet-steps-per-version`` over ``--fleet-actors`` (default: the actors its launcher starts;
 give the run's total when actors on several machines feed one learner). Counting the actors
 alive from their liveliness tokens does not work: peers see only the learner's, not each
-other's (tried in the 10-minute soak-v6: every actor counted itself alone, 58 % stale). When
-actors outpace the learner, a fleet budget of k updates per version has up to 1 - 1/k of what
-it sends dropped as stale (soak-v5, two actors at one update each, k = 2: 36.7 % over 30 min;
-soak-v7, this default: 32.1 % over 10 min); k = 1 would serialise collection and updates
-and starve the learner whenever some of a version's data is lost (a killed actor). The default
-is k = 1.5 with the paper's buffer (6144 env steps): at most a third stale, and a third of a
-version's data can be lost before the learner waits for the actors' patience.
+other's (tried: every actor counted itself alone). When actors outpace the learner, a fleet
+budget of k updates per version has up to 1 - 1/k of what it sends dropped as stale; k = 1
+would serialise collection and updates and starve the learner whenever some of a version's
+data is lost (a killed actor). The default is k = 1.5 with the paper's buffer (6144 env
+steps): at most a third stale, and a third of a version's data can be lost before the
+learner waits for the actors' patience. The soaks that measured each of these (stale shares
+with and without pacing, per budget) are in docs/distributed.md (its messages section on
+BLOCK and pacing, and "Soak").
 """
 from __future__ import annotations
 

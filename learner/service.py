@@ -75,8 +75,8 @@ class ServiceOptions:
     quiet: bool = False
     # segments waiting for the learner (BLOCK backpressure on the actors beyond). 0: one update's
     # worth of segments (both agents' buffers / horizon): a deeper queue only holds segments that
-    # will be more than max_policy_lag versions old when the learner reaches them (the soak, with
-    # 256, dropped 69 % of all samples as stale).
+    # will be more than max_policy_lag versions old when the learner reaches them (measured in the
+    # soak: docs/distributed.md).
     queue_size: int = 0
     extra_listen: tuple[str, ...] = ()
     device: str = "cpu"            # where the updates run (cpu, cuda, cuda:N)
