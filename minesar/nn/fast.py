@@ -24,8 +24,8 @@ def single_thread_blas() -> None:
     """Keep numpy's BLAS on one thread in this process (once; later calls do nothing).
 
     Why: OpenBLAS threads a 16x256 @ 256x256 product over every core and then spins; on a
-    machine whose cores already run envs and the learner that makes one call ~8x slower
-    (measured 211 us against 27 us) and steals the learner's core. Actors act on small
+    machine whose cores already run envs and the learner that makes one call several times
+    slower (docs/distributed.md, "Speed and scale") and steals the learner's core. Actors act on small
     batches: one thread is the fast choice. torch's own thread pool is unaffected.
     """
     global _BLAS_LIMITED
