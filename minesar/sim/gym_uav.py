@@ -76,10 +76,5 @@ class UAVSearchEnv(gymnasium.Env):
         self.env.close()
 
 
-def make_uav_env(layout: str | Layout = "original", seed: int | None = None, **overrides: Any) -> UAVSearchEnv:
-    """``UAVSearchEnv`` without the registry (picklable for subprocess vector envs)."""
-    return UAVSearchEnv(layout, seed=seed, **overrides)
-
-
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(ENV_ID, entry_point="minesar.sim.gym_uav:UAVSearchEnv")

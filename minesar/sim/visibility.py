@@ -53,11 +53,6 @@ class ForkViewer:
         return [y for y in yaws_deg if not np.array_equal(self.view(altitude, y, 0), self.view(altitude, y, 1))]
 
 
-def fork_view(layout: Layout | str, altitude: float, yaw_deg: float, branch: int) -> np.ndarray:
-    """One observation from the fork centre (see ``ForkViewer.view``)."""
-    return ForkViewer(layout).view(altitude, yaw_deg, branch)
-
-
 def branch_visible(layout: Layout | str, altitude: float | None = None,
                    yaws_deg: Iterable[float] = DEFAULT_YAWS_DEG) -> list[float]:
     """The yaws (degrees) at which the two branches give different observations from the fork
