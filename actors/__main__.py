@@ -1,7 +1,11 @@
 """MineSAR actors: N processes, each stepping K envs and feeding a learner over Zenoh.
 
     python -m actors --connect tcp/HOST:7447 --run-id NAME --num-actors N --envs-per-actor K \
-        [--layout original] [--auth CREDENTIALS_FILE] [--tls TLS.yaml]
+        [--auth CREDENTIALS_FILE] [--tls TLS.yaml]
+
+The env (layout, randomisation, vehicle) is the learner's: it comes with the weights, so an
+actor needs no env flag. The env flags below only state what this actor expects: one that
+contradicts the learner's run is refused (exit status 2) with a message naming the difference.
 
 Actor processes start with the spawn context (a Zenoh session does not survive fork).
 This supervisor restarts an actor that dies and stops them all on Ctrl-C or SIGTERM.
@@ -34,11 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="actor processes (default: cores - 1 = %(default)s; the learner keeps a core)")
     ap.add_argument("--envs-per-actor", type=int, default=envs,
                     help="envs per actor (default: 16 for one actor, else 8 = %(default)s)")
-    ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
-    ap.add_argument("--randomize-layout", action="store_true",
-                    help="a new seeded random layout every episode (domain randomisation)")
-    ap.add_argument("--randomize-vehicle", action="store_true",
-                    help="every episode draws a vehicle: lidar noise/dropouts, mass, rate lag, control latency")
+    e = ap.add_argument_group("env expectations (the env itself comes from the learner)")
+    e.add_argument("--layout", default=None, help="refuse to run unless the learner's layout is this one")
+    rnd = e.add_mutually_exclusive_group()
+    for name in ("obstacles", "layout", "mine"):
+        rnd.add_argument(f"--randomize-{name}", action="store_const", dest="randomize", const=name,
+                         help=f"refuse to run unless the learner's run randomises the {name}")
+    rnd.add_argument("--no-randomize", action="store_const", dest="randomize", const="none",
+                     help="refuse to run unless the learner's layout is fixed")
+    e.add_argument("--randomize-vehicle", action="store_const", const=True, default=None,
+                   help="refuse to run unless the learner's run randomises the vehicle")
     ap.add_argument("--horizon", type=int, default=64, help="steps per segment (default: %(default)s)")
     ap.add_argument("--actor-prefix", default=None,
                     help="actor ids are PREFIX-0..N-1 (default: the --auth user name, else host name); with "
@@ -65,11 +74,15 @@ def _prefix() -> str:
     return f"{host}-{os.getpid()}"
 
 
-def env_overrides(args: argparse.Namespace) -> dict:
-    from minesar.sim.vehicle_noise import VehicleRandomization
-    out: dict = {"randomize_layout": True} if args.randomize_layout else {}
-    if args.randomize_vehicle:
-        out["vehicle_randomization"] = VehicleRandomization().to_dict()
+def env_flags(args: argparse.Namespace) -> dict:
+    """The env fields this actor's command line stated (EnvConfig names), and nothing else."""
+    out: dict = {}
+    if args.layout is not None:
+        out["layout"] = args.layout
+    if args.randomize is not None:
+        out["randomize"] = args.randomize
+    if args.randomize_vehicle is not None:
+        out["randomize_vehicle"] = True
     return out
 
 
@@ -80,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     from minesar.wire.security import actor_ids_allowed, credentials_user, zenoh_config
     from minesar.wire.session import spawn_context
     from minesar.wire.topics import validate_actor_id, validate_run_id
-    from actors.actor import ActorOptions, actor_main
+    from actors.actor import EXIT_ENV_CONFLICT, ActorOptions, actor_main
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
         user = credentials_user(args.auth) if args.auth else None
@@ -97,22 +110,24 @@ def main(argv: list[str] | None = None) -> int:
         ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
         if user is not None:
             actor_ids_allowed(user, ids)
-        load_layout(args.layout)
+        if args.layout is not None:
+            load_layout(args.layout)
         zenoh_config(connect=connect, auth_credentials=args.auth, tls=args.tls)  # refuse bad files now
     except (ValueError, FileNotFoundError, LayoutError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     base_seed = args.seed if args.seed is not None else (abs(hash(prefix)) % 100_000) * 1000
     ctx = spawn_context()
-    opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect, layout=args.layout,
+    opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
                          auth=args.auth, tls=args.tls, status_every_s=args.status_every,
                          steps_per_version=share, pace_patience_s=args.pace_patience,
-                         env_overrides=env_overrides(args))
+                         env_flags=env_flags(args))
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)
     restarts = [0] * len(opts)
     stopping = False
+    refused = False
 
     def _stop(signum, frame):  # noqa: ARG001
         nonlocal stopping
@@ -135,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.5)
         for i, p in enumerate(procs):
             if p is not None and not p.is_alive() and not stopping:
+                if p.exitcode == EXIT_ENV_CONFLICT:
+                    # its flags contradict the learner's env: a restart would be refused again
+                    log.error("actor %s refused (env flags contradict the learner's run); stopping all actors",
+                              opts[i].actor_id)
+                    stopping = refused = True
+                    break
                 if args.no_restart:
                     log.warning("actor %s exited (%s)", opts[i].actor_id, p.exitcode)
                     procs[i] = None
@@ -152,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
             p.join(timeout=10)
             if p.is_alive():
                 p.kill()
-    return 0
+    return 2 if refused else 0
 
 
 if __name__ == "__main__":

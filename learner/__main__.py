@@ -1,11 +1,14 @@
 """The MineSAR learner.
 
 In-process training on this machine (envs in worker processes):
-    python -m learner --local --envs 16 --config configs/paper.yaml --layout original \
-        --run-id NAME --max-steps N [--resume] [--single-stage] [--no-curiosity]
+    python -m learner --local --envs 16 --config configs/recipe.yaml --run-id NAME \
+        [--max-steps N] [--resume] [--single-stage] [--no-curiosity] [--layout L] [--randomize-obstacles]
 
-The distributed learner service (actors attach over Zenoh):
-    python -m learner --config configs/paper.yaml --run-id NAME --listen tcp/127.0.0.1:7447 [--resume]
+The distributed learner service (actors attach over Zenoh and take the env from it):
+    python -m learner --config configs/recipe.yaml --run-id NAME --listen tcp/127.0.0.1:7447 [--resume]
+
+The env (layout, randomisation, vehicle) is the config's ``env:`` section; the env flags
+below override it, for either mode.
 
 A run writes runs/NAME/: config.yaml, metrics.jsonl (one JSON object per update),
 checkpoints/ (latest.pt + numbered), policies/ (uav.pt, ugv.pt). Ctrl-C or SIGTERM
@@ -39,10 +42,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stage1-only", action="store_true",
                     help="never promote to stage 2 (the paper's UAV-only comparisons, Fig. 4)")
     ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
-    ap.add_argument("--randomize-vehicle", action="store_true",
-                    help="(--local) every episode draws a vehicle: lidar noise and dropouts, mass (so hover thrust), "
-                         "rate-loop lag, 0-2 steps of control latency (minesar.sim.vehicle_noise; with either "
-                         "layout randomisation or alone)")
     ap.add_argument("--seed", type=int, default=None, help="override the config seed")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--device", default="cpu",
@@ -52,6 +51,23 @@ def build_parser() -> argparse.ArgumentParser:
                          "actors need the other cores; on a many-core learner box raise it)")
     ap.add_argument("--no-tensorboard", action="store_true",
                     help="do not write TensorBoard events (written beside metrics.jsonl when tensorboard is installed)")
+    e = ap.add_argument_group("the env (override the config's env: section; actors take it from the learner)")
+    e.add_argument("--layout", default=None, help="builtin layout or YAML file (default: the config's env.layout)")
+    rnd = e.add_mutually_exclusive_group()
+    rnd.add_argument("--randomize-obstacles", action="store_const", dest="randomize", const="obstacles",
+                     help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
+                          "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
+    rnd.add_argument("--randomize-layout", action="store_const", dest="randomize", const="layout",
+                     help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
+    rnd.add_argument("--randomize-mine", action="store_const", dest="randomize", const="mine",
+                     help="every episode a new mine: tunnel length, width, height, fork and target angles, branch "
+                          "width and length, victim place, obstacles and start poses (minesar.sim.layout.random_mine)")
+    rnd.add_argument("--no-randomize", action="store_const", dest="randomize", const="none",
+                     help="the layout as it is, every episode (whatever the config says)")
+    e.add_argument("--randomize-vehicle", action="store_true", default=None,
+                   help="every episode draws a vehicle: lidar noise and dropouts, mass (so hover thrust), rate-loop "
+                        "lag, 0-2 steps of control latency (minesar.sim.vehicle_noise; with a layout randomisation "
+                        "or alone)")
     g = ap.add_argument_group("in-process training")
     g.add_argument("--local", action="store_true", help="run envs in worker processes on this machine")
     procs, per = default_layout()
@@ -59,15 +75,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="total envs (default: 16 for one worker, else 8 per worker = %(default)s)")
     g.add_argument("--workers", type=int, default=procs,
                    help="worker processes (default: cores - 1 = %(default)s; the learner keeps a core)")
-    g.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
-    g.add_argument("--randomize-layout", action="store_true",
-                   help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
-    g.add_argument("--randomize-obstacles", action="store_true",
-                   help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
-                        "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
-    g.add_argument("--randomize-mine", action="store_true",
-                   help="(--local) every episode a new mine: tunnel length, width, height, fork and target angles, "
-                        "branch width and length, victim place, obstacles and start poses (minesar.sim.layout.random_mine)")
     s = ap.add_argument_group("learner service (Zenoh)")
     s.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to listen on (default: %(default)s)")
     s.add_argument("--auth", default=None, help="YAML with user/password (or a dictionary file) that actors must present")
@@ -99,24 +106,18 @@ def load_run_config(args: argparse.Namespace):
         cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, single_stage=True))
     if args.stage1_only:
         cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, promote=False))
+    env = cfg.env
+    if args.layout is not None:
+        env = env.replace(layout=args.layout)
+    if args.randomize is not None and args.randomize != env.randomize:
+        env = env.replace(randomize=args.randomize, ranges={})  # the config's ranges were another generator's
+    if args.randomize_vehicle:
+        env = env.replace(randomize_vehicle=True)
+    cfg = dataclasses.replace(cfg, env=env)
     if args.no_curiosity:
         cfg = dataclasses.replace(cfg, agents={a: dataclasses.replace(c, curiosity_enabled=False)
                                                for a, c in cfg.agents.items()})
     return cfg
-
-
-def _env_overrides(args: argparse.Namespace) -> dict | None:
-    out: dict = {}
-    if args.randomize_layout:
-        out["randomize_layout"] = True
-    if args.randomize_obstacles:
-        out["randomize_obstacles"] = True
-    if args.randomize_mine:
-        out["randomize_mine"] = True
-    if args.randomize_vehicle:
-        from minesar.sim.vehicle_noise import VehicleRandomization
-        out["vehicle_randomization"] = VehicleRandomization().to_dict()
-    return out or None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,9 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_run_config(args)
         from minesar.wire.topics import validate_run_id
         validate_run_id(run_id)  # it names files and Zenoh keys
-        if args.local:
-            from minesar.sim import load_layout
-            load_layout(args.layout)  # refuse a bad layout before any process starts
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -147,9 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.local:
             from learner.local import LocalTrainer
-            runner = LocalTrainer(cfg, run_dir, args.layout, args.envs, args.workers, resume=args.resume,
-                                  quiet=args.quiet, device=args.device, tensorboard=not args.no_tensorboard,
-                                  env_overrides=_env_overrides(args))
+            runner = LocalTrainer(cfg, run_dir, args.envs, args.workers, resume=args.resume,
+                                  quiet=args.quiet, device=args.device, tensorboard=not args.no_tensorboard)
         else:
             from learner.service import LearnerService, ServiceOptions
             runner = LearnerService(cfg, run_dir, ServiceOptions(listen=args.listen, auth=args.auth, tls=args.tls,

@@ -17,6 +17,7 @@ from typing import Any, Mapping, get_type_hints
 
 import yaml
 
+from minesar.sim.env_config import EnvConfig
 from minesar.sim.spec import AGENTS
 from learner.schedule import SCHEDULES
 
@@ -95,6 +96,9 @@ class TrainerConfig:
     checkpoint_every: int = _p(50, 1, None)   # numbered checkpoint every K updates
     keep_checkpoints: int = _p(5, 1, None)    # keep the last N numbered ones (+ latest.pt)
     seed: int = _p(0, 0, None)
+    # the world the run trains in (layout, randomisation, vehicle): recorded in config.yaml and
+    # checkpoints, sent to every actor with the weights (minesar.sim.env_config)
+    env: EnvConfig = field(default_factory=EnvConfig)
 
 
 def default_agents() -> dict[str, AgentConfig]:
@@ -183,6 +187,9 @@ def config_from_dict(data: Mapping[str, Any] | None) -> TrainerConfig:
             raise ValueError(f"{k}: unknown key, allowed: {top_allowed}")
     agents_data = data.pop("agents", None) or {}
     stage_data = data.pop("stage", None)
+    env_data = data.pop("env", None)
+    if env_data is not None and not isinstance(env_data, Mapping):
+        raise ValueError(f"env: expected a mapping, got {type(env_data).__name__}")
     if not isinstance(agents_data, Mapping):
         raise ValueError(f"agents: expected a mapping of {list(AGENTS)}, got {type(agents_data).__name__}")
     for k in agents_data:
@@ -190,6 +197,7 @@ def config_from_dict(data: Mapping[str, Any] | None) -> TrainerConfig:
             raise ValueError(f"agents.{k}: unknown agent, allowed: {list(AGENTS)}")
     cfg = _build(TrainerConfig, data, "", base)
     cfg.stage = _build(StageConfig, stage_data, "stage.", base.stage)
+    cfg.env = EnvConfig.from_dict(env_data, "env")
     cfg.agents = {a: _build(AgentConfig, agents_data.get(a), f"agents.{a}.", base.agents[a]) for a in AGENTS}
     for a, ac in cfg.agents.items():
         if ac.batch_size > ac.buffer_size:
@@ -215,7 +223,9 @@ def load_config(path: str | Path) -> TrainerConfig:
 
 def config_to_dict(cfg: TrainerConfig) -> dict[str, Any]:
     """Plain nested dict (YAML/JSON/checkpoint-safe); ``config_from_dict`` reads it back."""
-    return dataclasses.asdict(cfg)
+    d = dataclasses.asdict(dataclasses.replace(cfg, env=EnvConfig()))
+    d["env"] = cfg.env.to_dict()
+    return d
 
 
 def save_config(cfg: TrainerConfig, path: str | Path, provenance: Mapping[str, Any] | None = None) -> Path:

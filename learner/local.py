@@ -18,17 +18,18 @@ from typing import Any, Callable
 from learner.config import TrainerConfig
 from learner.core import LearnerCore
 from learner.progress import ProgressPrinter
+from minesar.sim.env_config import EnvConfig
 
 log = logging.getLogger("minesar.learner")
 
 
-def _worker(worker_id: int, layout: str, num_envs: int, seed: int, horizon: int, weights_q: mp.Queue,
-            results_q: mp.Queue, stop: Any, env_overrides: dict | None) -> None:
+def _worker(worker_id: int, env: EnvConfig, num_envs: int, seed: int, horizon: int, weights_q: mp.Queue,
+            results_q: mp.Queue, stop: Any) -> None:
     import torch
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     from minesar.collector import Collector
-    col = Collector(layout, num_envs=num_envs, stage=1, seed=seed, env_overrides=env_overrides)
+    col = Collector(env, num_envs=num_envs, stage=1, seed=seed)
     msg = None
     while msg is None and not stop.is_set():
         try:
@@ -57,28 +58,16 @@ def _worker(worker_id: int, layout: str, num_envs: int, seed: int, horizon: int,
 
 
 class LocalTrainer:
-    def __init__(self, cfg: TrainerConfig, run_dir: str, layout: str, num_envs: int, workers: int,
-                 resume: bool = False, env_overrides: dict | None = None, quiet: bool = False,
-                 device: str = "cpu", tensorboard: bool = True) -> None:
+    def __init__(self, cfg: TrainerConfig, run_dir: str, num_envs: int, workers: int,
+                 resume: bool = False, quiet: bool = False, device: str = "cpu", tensorboard: bool = True) -> None:
+        """Envs of ``cfg.env`` (layout, randomisation, vehicle) in ``workers`` processes."""
         if workers < 1 or num_envs < 1:
             raise ValueError(f"--workers ({workers}) and --envs ({num_envs}) must be >= 1")
         if num_envs < workers:
             raise ValueError(f"--envs {num_envs} must be >= --workers {workers}")
-        self.cfg, self.layout, self.num_envs, self.workers = cfg, layout, num_envs, workers
-        self.env_overrides = env_overrides
-        from minesar.provenance import env_provenance
-        randomize = bool((env_overrides or {}).get("randomize_layout"))
-        jitter = bool((env_overrides or {}).get("randomize_obstacles"))
-        self.core = LearnerCore(cfg, run_dir, resume=resume,
-                                meta={"layout": layout, "randomize_layout": randomize,
-                                      "randomize_obstacles": jitter,
-                                      "randomize_vehicle": bool((env_overrides or {}).get("vehicle_randomization")),
-                                      "randomize_mine": bool((env_overrides or {}).get("randomize_mine")),
-                                      "envs": num_envs},
-                                env={**env_provenance(layout, randomize, jitter,
-                                                      (env_overrides or {}).get("vehicle_randomization"),
-                                                      bool((env_overrides or {}).get("randomize_mine"))),
-                                     "envs": num_envs, "workers": workers},
+        self.cfg, self.env, self.num_envs, self.workers = cfg, cfg.env, num_envs, workers
+        self.core = LearnerCore(cfg, run_dir, resume=resume, meta={**cfg.env.flags(), "envs": num_envs},
+                                env={**cfg.env.provenance(), "envs": num_envs, "workers": workers},
                                 device=device, tensorboard=tensorboard)
         self.ctx = mp.get_context("spawn")
         self.stop = self.ctx.Event()
@@ -94,8 +83,8 @@ class LocalTrainer:
         wq = self.ctx.Queue()
         seed = self.cfg.seed * 100003 + i * 1009 + self.core.counters["updates"] * 7
         p = self.ctx.Process(target=_worker, name=f"minesar-worker-{i}",
-                             args=(i, self.layout, per, seed, self.horizon, wq, self.results_q, self.stop,
-                                   self.env_overrides), daemon=True)
+                             args=(i, self.env, per, seed, self.horizon, wq, self.results_q, self.stop),
+                             daemon=True)
         p.start()
         if i < len(self.procs):
             self.procs[i], self.weights_qs[i] = p, wq

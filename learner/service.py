@@ -128,6 +128,7 @@ class LearnerService:
         self.glued_recovered = 0   # payloads that were several whole messages (split, each validated)
         self.glued_segments = 0
         self._kept: dict[str, int] = {}
+        self.weights_put_max_s = 0.0   # longest weights put since the last metrics line (BLOCK waits)
 
     @staticmethod
     def auto_queue_size(cfg: TrainerConfig) -> int:
@@ -281,7 +282,9 @@ class LearnerService:
     def _publish_weights(self) -> None:
         agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
         self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents, env=self._env_wire)
+        t = time.monotonic()
         self.weights_pub.put(self._latest)
+        self.weights_put_max_s = max(self.weights_put_max_s, time.monotonic() - t)  # a stalled subscriber shows here
 
     def _handle(self, key: str, data: bytes) -> None:
         try:
@@ -435,6 +438,10 @@ class LearnerService:
                      self.core.ingest["dropped_stale"] - before["dropped_stale"],
                      self.core.ingest["dropped_stage"] - before["dropped_stage"])
 
+    def _take_put_max(self) -> float:
+        v, self.weights_put_max_s = self.weights_put_max_s, 0.0
+        return v
+
     def _extra_metrics(self) -> dict[str, Any]:
         with self._lock:
             alive = sorted(self.alive)
@@ -443,6 +450,7 @@ class LearnerService:
                 "dropped_invalid_total": self.drops.total, "ingest_queue": self.q.qsize(),
                 "ingest_queue_bytes": self.q.nbytes, "held_bytes": self._held_bytes,
                 "held_actors": len(self._held), "drop_log_lines": self.drops.logged_lines,
+                "weights_put_max_s": round(self._take_put_max(), 3),
                 "backpressure_waits": self.backpressure_waits, "actor_status": status,
                 "glued_payloads_recovered": self.glued_recovered, "glued_segments_recovered": self.glued_segments,
                 # weights messages the actors dropped (their own count, from their last status)

@@ -12,7 +12,7 @@ import numpy as np
 
 from minesar.nn.policy import Policy
 from minesar.rollout import EpisodeStat, Segment
-from minesar.sim import make_env
+from minesar.sim.env_config import EnvConfig
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 
 
@@ -35,15 +35,18 @@ class _Buffer:
 
 
 class Collector:
-    def __init__(self, layout: str = "original", num_envs: int = 8, stage: int = 1, seed: int = 0,
-                 env_overrides: Mapping[str, Any] | None = None, deterministic: bool = False) -> None:
+    def __init__(self, env: EnvConfig | str = "original", num_envs: int = 8, stage: int = 1, seed: int = 0,
+                 deterministic: bool = False) -> None:
+        """``env``: the run's `EnvConfig` (a layout name means that layout, fixed)."""
         if num_envs < 1:
             raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
-        self.layout = layout
+        self.env_config = env if isinstance(env, EnvConfig) else EnvConfig(layout=env).validate()
+        self.layout = self.env_config.layout
         self.stage = stage
         self.deterministic = deterministic
         self.seed = seed
-        self.envs = [make_env(layout, stage=stage, seed=seed + i, **dict(env_overrides or {})) for i in range(num_envs)]
+        base = self.env_config.load_layout()  # once, not per env
+        self.envs = [self.env_config.make_env(stage=stage, seed=seed + i, layout=base) for i in range(num_envs)]
         self.policies: dict[str, Policy] = {}
         self.policy_version = -1
         self.obs: list[dict[str, np.ndarray]] = []

@@ -1,20 +1,29 @@
 #!/usr/bin/env bash
 # The main job: the learner service and N actor processes on this machine, over Zenoh.
 #
-#   scripts/launch_local.sh [--actors N] [--envs-per-actor K] [--config FILE] [--layout L]
-#                           [--run-id NAME] [--listen ENDPOINT] [--resume] [--max-steps N]
+#   scripts/launch_local.sh [--actors N] [--envs-per-actor K] [--config FILE] [--seed S]
+#                           [--layout L] [--randomize-obstacles|--randomize-layout|--randomize-mine|--no-randomize]
+#                           [--randomize-vehicle] [--run-id NAME] [--listen ENDPOINT] [--resume]
+#                           [--max-steps N] [--max-minutes M] [--eval-every-steps N]
 #                           [--auth DICT_FILE --actor-auth CRED_FILE] [--tls TLS.yaml]
 #
+# With no options it trains the MineSAR recipe (configs/recipe.yaml: the original geometry with
+# obstacles, victim distance and start poses redrawn every episode; 3 M env steps), seed 0.
+# The env options override the config's env: section; the actors take the env from the learner.
 # Sets up .venv if needed, starts `python -m learner` (listening on ENDPOINT, default
 # tcp/127.0.0.1:7447) and `python -m actors` (which restarts an actor that dies), shows the
-# learner's progress line, and stops every process it started on Ctrl-C or when max_steps is
-# reached. The learner writes a checkpoint on the way out: run again with --resume to go on.
+# learner's progress line (and each periodic evaluation), and stops every process it started on
+# Ctrl-C or when max_steps is reached. The learner writes a checkpoint on the way out: run again
+# with --resume to go on.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 ACTORS=()   # default: python -m actors decides from the cores (minesar/machine.py: cores - 1 actors,
 ENVS=()     # 16 envs for one actor, else 8 each; on 2 cores 1 x 16, the fastest measured)
-CONFIG="$ROOT/configs/paper.yaml"
-LAYOUT=original
+CONFIG="$ROOT/configs/recipe.yaml"
+LEARNER_ENV=()   # env overrides for the learner; the actors get the env from it
+SEED=()
+MAX_MINUTES=()
+EVAL_EVERY=()
 RUN_ID=local
 LISTEN=tcp/127.0.0.1:7447
 RESUME=()
@@ -22,13 +31,18 @@ MAX_STEPS=()
 AUTH=()
 ACTOR_AUTH=()
 TLS=()
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
     case "$1" in
         --actors) ACTORS=(--num-actors "$2"); shift 2 ;;
         --envs-per-actor) ENVS=(--envs-per-actor "$2"); shift 2 ;;
         --config) CONFIG="$2"; shift 2 ;;
-        --layout) LAYOUT="$2"; shift 2 ;;
+        --layout) LEARNER_ENV+=(--layout "$2"); shift 2 ;;
+        --randomize-obstacles|--randomize-layout|--randomize-mine|--no-randomize|--randomize-vehicle)
+            LEARNER_ENV+=("$1"); shift ;;
+        --seed) SEED=(--seed "$2"); shift 2 ;;
+        --max-minutes) MAX_MINUTES=(--max-minutes "$2"); shift 2 ;;
+        --eval-every-steps) EVAL_EVERY=(--eval-every-steps "$2"); shift 2 ;;
         --run-id) RUN_ID="$2"; shift 2 ;;
         --listen) LISTEN="$2"; shift 2 ;;
         --resume) RESUME=(--resume); shift ;;
@@ -48,7 +62,7 @@ CONNECT="${LISTEN/0.0.0.0/127.0.0.1}"
 CONNECT="${CONNECT/\[::\]/127.0.0.1}"
 
 "$PY" -m learner --config "$CONFIG" --run-id "$RUN_ID" --listen "$LISTEN" "${RESUME[@]}" "${MAX_STEPS[@]}" \
-    "${AUTH[@]}" "${TLS[@]}" &
+    "${SEED[@]}" "${LEARNER_ENV[@]}" "${MAX_MINUTES[@]}" "${EVAL_EVERY[@]}" "${AUTH[@]}" "${TLS[@]}" &
 LEARNER=$!
 sleep 2
 if ! kill -0 "$LEARNER" 2>/dev/null; then
@@ -58,7 +72,7 @@ fi
 PREFIX=(--actor-prefix local)
 if [ ${#ACTOR_AUTH[@]} -gt 0 ]; then PREFIX=(); fi
 "$PY" -m actors --connect "$CONNECT" --run-id "$RUN_ID" "${ACTORS[@]}" "${ENVS[@]}" \
-    --layout "$LAYOUT" "${PREFIX[@]}" "${ACTOR_AUTH[@]}" "${TLS[@]}" &
+    "${PREFIX[@]}" "${ACTOR_AUTH[@]}" "${TLS[@]}" &
 ACTORS_PID=$!
 
 stop_all() {

@@ -24,7 +24,7 @@ def small_config(**kw):
 def test_local_run_writes_metrics_checkpoints_and_resumes(tmp_path):
     cfg = small_config(max_steps=1536)
     run = tmp_path / "r1"
-    t = LocalTrainer(cfg, str(run), "original", num_envs=4, workers=2, quiet=True)
+    t = LocalTrainer(cfg, str(run), num_envs=4, workers=2, quiet=True)
     t.run(max_wall_s=120)
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert len(lines) >= 3
@@ -41,7 +41,7 @@ def test_local_run_writes_metrics_checkpoints_and_resumes(tmp_path):
         LearnerCore(cfg, run)
     # resume continues the counters
     cfg2 = dataclasses.replace(cfg, max_steps=steps_before + 1024)
-    t2 = LocalTrainer(cfg2, str(run), "original", num_envs=4, workers=2, resume=True, quiet=True)
+    t2 = LocalTrainer(cfg2, str(run), num_envs=4, workers=2, resume=True, quiet=True)
     assert t2.core.env_steps >= steps_before and t2.core.version == len(lines)
     t2.run(max_wall_s=120)
     lines2 = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
@@ -61,7 +61,7 @@ def test_stage_switch_reaches_workers(tmp_path):
     cfg = small_config(max_steps=4096)
     cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, window=256, threshold=-1e9, count=1))
     run = tmp_path / "r2"
-    t = LocalTrainer(cfg, str(run), "original", num_envs=4, workers=1, quiet=True)
+    t = LocalTrainer(cfg, str(run), num_envs=4, workers=1, quiet=True)
     t.run(max_wall_s=120)
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert lines[0]["stage"] == 2 or lines[1]["stage"] == 2

@@ -10,6 +10,8 @@ import torch
 
 from learner.config import default_config
 from learner.local import LocalTrainer
+from minesar.sim.env_config import EnvConfig
+from minesar.sim.layout import load_layout
 
 torch.set_num_threads(1)
 
@@ -19,11 +21,13 @@ def test_uav_return_improves_in_under_a_minute(tmp_path):
     """At most 45 s of training (stopping early once it has clearly learned)."""
     cfg = default_config()
     import dataclasses
+    # the original tunnel without obstacles, as a layout the env config carries whole
+    empty = dataclasses.replace(load_layout("original"), name="original-empty", obstacles=())
     cfg = dataclasses.replace(cfg, max_steps=400_000, seed=1,
-                              stage=dataclasses.replace(cfg.stage, promote=False))
+                              stage=dataclasses.replace(cfg.stage, promote=False),
+                              env=EnvConfig(layout="original-empty", layout_spec=empty.to_dict()).validate())
     run = tmp_path / "smoke"
-    t = LocalTrainer(cfg, str(run), "original", num_envs=8, workers=2, quiet=True,
-                     env_overrides={"obstacles": []})
+    t = LocalTrainer(cfg, str(run), num_envs=8, workers=2, quiet=True)
     recent: list[tuple[float, float]] = []
 
     def learned(m: dict) -> bool:  # stop as soon as the last four updates are clearly better than the start

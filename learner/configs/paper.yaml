@@ -13,6 +13,12 @@ max_policy_lag: 2          # ours: drop segments more than 2 policy versions old
 checkpoint_every: 50       # ours: numbered checkpoint every 50 updates (latest.pt every update)
 keep_checkpoints: 5        # ours: ML-Agents' keep_checkpoints default
 
+env:                       # the world the run trains in (minesar.sim.env_config.EnvConfig)
+  layout: original         # paper: the training environment (dimensions ours, docs/world.md)
+  randomize: none          # the paper's Table III runs here train on the fixed layout; the paper's
+                           # protocol (obstacles, victim, starts redrawn) is `randomize: obstacles`
+  randomize_vehicle: false
+
 stage:                     # Algorithm 1
   window: 10000            # paper: UAV env steps per window
   threshold: 5000.0        # paper: mean UAV return of a good window

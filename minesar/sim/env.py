@@ -34,7 +34,7 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
-from minesar.sim.layout import MINE_RANGES, Layout, jitter_layout, load_layout, random_layout, random_mine
+from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, load_layout, random_layout, random_mine
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
@@ -45,6 +45,11 @@ from minesar.sim.world import MineWorld
 
 _RAD = math.pi / 180.0
 
+
+
+def _as_tuples(v: Any) -> Any:
+    """Lists (YAML, JSON, msgpack) back to the tuples the layout generators take."""
+    return tuple(_as_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 class _Hold:
     """The autopilot holds position this step (HOLD mode or failsafe): no motion, no new action."""
@@ -94,7 +99,7 @@ class MineEnv(ParallelEnv):
                  render_mode: str | None = None, *, rewards: RewardParams | None = None,
                  uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
                  command_scales: CommandScales | None = None, mavlink: bool = True,
-                 randomize_layout: bool = False, randomize_obstacles: bool = False, randomize_mine: bool | dict = False,
+                 randomize_layout: bool | dict = False, randomize_obstacles: bool | dict = False, randomize_mine: bool | dict = False,
                  vehicle_randomization: VehicleRandomization | dict | None = None) -> None:
         if stage not in (1, 2):
             raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
@@ -108,7 +113,17 @@ class MineEnv(ParallelEnv):
         self.ugv_params = ugv_params or UGVParams()
         self.command_scales = command_scales or CommandScales()
         self.use_mavlink = mavlink
+        if isinstance(randomize_layout, dict):  # range overrides for random_layout
+            unknown = set(randomize_layout) - set(LAYOUT_RANGES)
+            if unknown:
+                raise ValueError(f"randomize_layout: unknown ranges {sorted(unknown)}; known {sorted(LAYOUT_RANGES)}")
+            randomize_layout = {k: _as_tuples(v) for k, v in randomize_layout.items()}
         self.randomize_layout = randomize_layout
+        if isinstance(randomize_obstacles, dict):  # range overrides for jitter_layout (a recipe's ranges)
+            unknown = set(randomize_obstacles) - set(JITTER_RANGES)
+            if unknown:
+                raise ValueError(f"randomize_obstacles: unknown ranges {sorted(unknown)}; known {sorted(JITTER_RANGES)}")
+            randomize_obstacles = {k: _as_tuples(v) for k, v in randomize_obstacles.items()}
         self.randomize_obstacles = randomize_obstacles
         if isinstance(randomize_mine, dict):  # range overrides for random_mine (experiments.dr_falloff)
             unknown = set(randomize_mine) - set(MINE_RANGES)
@@ -178,9 +193,11 @@ class MineEnv(ParallelEnv):
             self.np_random = np.random.default_rng(seed)
         rng = self.np_random
         if self.randomize_layout:
-            self._build(random_layout(int(rng.integers(2**31)), self.base_layout))
+            ranges = self.randomize_layout if isinstance(self.randomize_layout, dict) else {}
+            self._build(random_layout(int(rng.integers(2**31)), self.base_layout, **ranges))
         elif self.randomize_obstacles:  # the paper's protocol: same geometry, obstacles and starts redrawn
-            self._build(jitter_layout(int(rng.integers(2**31)), self.base_layout))
+            ranges = self.randomize_obstacles if isinstance(self.randomize_obstacles, dict) else {}
+            self._build(jitter_layout(int(rng.integers(2**31)), self.base_layout, **ranges))
         elif self.randomize_mine:  # every geometric field a mine varies, and the start poses
             ranges = self.randomize_mine if isinstance(self.randomize_mine, dict) else {}
             self._build(random_mine(int(rng.integers(2**31)), self.base_layout, **ranges))

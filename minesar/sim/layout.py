@@ -289,6 +289,14 @@ def _build(data: dict[str, Any], source: str) -> Layout:
     return validate(layout)
 
 
+def layout_from_dict(data: dict[str, Any], source: str = "layout") -> Layout:
+    """A Layout from ``Layout.to_dict()``'s form (as a run's env travels to remote actors),
+    checked like a YAML file."""
+    if not isinstance(data, dict):
+        raise LayoutError(f"{source}: expected a mapping, got {type(data).__name__}")
+    return _build(dict(data), source)
+
+
 def load_layout(spec: str | Path | Layout, **overrides: Any) -> Layout:
     """A builtin name (``BUILTIN_LAYOUTS``), a YAML path, or a Layout; overrides replace fields."""
     if isinstance(spec, Layout):
@@ -421,6 +429,11 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
     target angles, branches), while obstacles (count, kind, position, size, rock height), the
     victim's distance down its branch and both start poses (the UAV's altitude too) are redrawn.
     Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle."""
+    if victim_distance_jitter < 0:
+        raise ValueError(f"victim_distance_jitter: must be >= 0, got {victim_distance_jitter}")
+    for what, (lo, hi) in (("pillars", pillars), ("rocks", rocks)):
+        if not 0 <= lo <= hi:
+            raise ValueError(f"{what}: need 0 <= low <= high, got ({lo}, {hi})")
     rng = np.random.default_rng(seed)
     base = base or load_layout("original")
     gen = ObstacleGenerator(pillars=int(rng.integers(pillars[0], pillars[1] + 1)),
@@ -437,3 +450,13 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
         ugv_start=(float(rng.uniform(gx0, gx1)), clamp(float(rng.uniform(gy0, gy1)), 1.0)))
     lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
     return validate(lay)
+
+
+
+# random_layout's keyword ranges and their defaults
+LAYOUT_RANGES: dict[str, Any] = {n: prm.default for n, prm in inspect.signature(random_layout).parameters.items()
+                                 if prm.kind is inspect.Parameter.KEYWORD_ONLY}
+
+# jitter_layout's keyword ranges and their defaults (the paper protocol's ranges as first shipped)
+JITTER_RANGES: dict[str, Any] = {n: prm.default for n, prm in inspect.signature(jitter_layout).parameters.items()
+                                 if prm.kind is inspect.Parameter.KEYWORD_ONLY}
