@@ -5,7 +5,7 @@ default paths (``docs/results/``, ``configs/``, ``models/``, ``runs/``) are the 
 
 - Table III: ``table3_protocol`` (the plan as data: methods, worlds and their complex
   counterparts, result file names), ``run_table3`` (the launcher: trains and evaluates the
-  plan, resumable), ``table3`` (docs/results/table3.md and the README block from the committed
+  plan, resumable), ``table3`` (docs/results/table3/table3.md and the README block from the committed
   JSON), ``plot_table3`` (Figs. 4 and 5), ``plot_trajectories`` (Fig. 6), ``train_sac`` (SB3 SAC).
 - Benchmarks: ``bench_env``, ``bench_learner``, ``bench_roofline``, ``bench_distributed``,
   ``bench_scaling``, ``bench_e2e``, ``bench_vs_sb3``, ``bench_deploy`` (``report_out``: their

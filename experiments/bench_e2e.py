@@ -14,7 +14,7 @@ the learner and its workers used per env step between the first and last counted
 the most an idle machine could reach. Printed: each run, the medians, the ratios, the load.
 
     .venv/bin/python -m experiments.bench_e2e [--baseline aca256a] [--seconds 40] [--rounds 2]
-        [--envs 16] [--workers 1,2] [--out docs/results/bench_e2e.txt]
+        [--envs 16] [--workers 1,2] [--out docs/results/bench/bench_e2e.txt]
 """
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ steps/s end to end on two. This measures, in one run, whether the arithmetic all
    collection, perfectly overlapped, and when the same work is spread evenly over both.
 
     .venv/bin/python -m experiments.bench_roofline [--config configs/paper.yaml] [--repeats 3]
-        [--out docs/results/bench_roofline.txt]
+        [--out docs/results/bench/bench_roofline.txt]
 
 All figures are ratios of work measured here; load from other processes scales the times
 alike (CPU time of this process is the clock).

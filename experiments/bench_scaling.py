@@ -17,7 +17,7 @@ Numbers depend on load from other processes (the load average is printed with th
 ratios within this run are the comparable figures.
 
     .venv/bin/python -m experiments.bench_scaling [--seconds 40] [--envs 16] [--flooders 2]
-        [--ingest-seconds 15] [--skip-ingest] [--skip-table] [--out docs/results/bench_scaling.txt]
+        [--ingest-seconds 15] [--skip-ingest] [--skip-table] [--out docs/results/bench/bench_scaling.txt]
 """
 from __future__ import annotations
 

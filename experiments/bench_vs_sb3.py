@@ -28,7 +28,7 @@ every system; the load average is printed with the figures.
 Needs the optional extra: ``pip install -e '.[bench]'`` (scripts/setup_env.sh installs it).
 
     .venv/bin/python -m experiments.bench_vs_sb3 [--minutes 2] [--envs 16] [--systems sb3,minesar,minesar-noicm,zenoh]
-        [--eval-episodes 100] [--layout original] [--seed 0] [--out docs/results/bench_vs_sb3.txt]
+        [--eval-episodes 100] [--layout original] [--seed 0] [--out docs/results/bench/bench_vs_sb3.txt]
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 whether they differ beyond seed noise.
 
     .venv/bin/python -m experiments.compare_curves \
-        --old docs/results/paper-icm.metrics.jsonl --old runs/old-s1 \
-        --new runs/new-s0 --new runs/new-s1 --out docs/results/speed_curves.png [--agent uav] [--smooth 10]
+        --old docs/results/stage1/paper-icm.metrics.jsonl --old runs/old-s1 \
+        --new runs/new-s0 --new runs/new-s1 --out docs/results/speed/speed_curves.png [--agent uav] [--smooth 10]
 
 Each --old / --new is a run folder or a metrics.jsonl (repeatable: one per seed). The plot
 has the mean episode return and the training arrival rate against env steps (the x axis

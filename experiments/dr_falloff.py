@@ -14,7 +14,7 @@ ranges themselves, held-out seeds). Fields: tunnel length, width, height, fork a
 width.
 
     .venv/bin/python -m experiments.dr_falloff --checkpoint models/NAME --layout complex \\
-        [--scales 0,1,2,3,4] [--episodes 200] [--out docs/results/dr_falloff_NAME]
+        [--scales 0,1,2,3,4] [--episodes 200] [--out docs/results/dr/dr_falloff_NAME]
     .venv/bin/python -m experiments.dr_falloff --mode geometry --checkpoint models/NAME --scales 0,1,2,3
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None, help="path stem for .json and .png (default: docs/results/dr_falloff_<model>)")
+    ap.add_argument("--out", default=None, help="path stem for .json and .png (default: docs/results/dr/dr_falloff_<model>)")
     args = ap.parse_args(argv)
     try:
         scales = [float(x) for x in args.scales.split(",") if x.strip()]
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from minesar.eval import evaluate
     name = Path(args.checkpoint).name
-    stem = Path(args.out) if args.out else ROOT / "docs" / "results" / (
+    stem = Path(args.out) if args.out else ROOT / "docs" / "results" / "dr" / (
         f"dr_falloff_{name}" if args.mode == "vehicle" else f"dr_falloff_geometry_{name}")
     points = []
     for factor in factors:

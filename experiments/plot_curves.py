@@ -1,7 +1,7 @@
 """Reward curves from metrics.jsonl files (the paper's Fig. 4: with vs without ICM).
 
     .venv/bin/python -m experiments.plot_curves --run runs/icm:"PPO2-ICM" --run runs/noicm:"PPO2" \
-        --out docs/results/stage1_curves.png [--agent uav] [--smooth 10]
+        --out docs/results/stage1/stage1_curves.png [--agent uav] [--smooth 10]
 
 Each --run is RUN_DIR[:LABEL]; the x axis is env steps, the y axis the mean return of the
 episodes finished since the previous update (smoothed over --smooth updates), with the

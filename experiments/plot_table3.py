@@ -1,6 +1,6 @@
 """The paper's Figs. 4 and 5, drawn from committed metrics files (docs/results/table3/*.metrics.jsonl).
 
-    .venv/bin/python -m experiments.plot_table3                              # both figures into docs/results/
+    .venv/bin/python -m experiments.plot_table3                              # both figures into docs/results/table3/
     .venv/bin/python -m experiments.plot_table3 --results DIR --out-dir DIR --smooth 10
 
 Fig. 4 (``fig4_uav_reward.png``): the UAV's cumulative (episode) reward for PPO2-ICM, PPO2 and
@@ -155,7 +155,7 @@ def fig5(folder: Path, out: Path, smooth: int) -> bool:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--results", default="docs/results/table3", help="folder of NAME.metrics.jsonl (default: %(default)s)")
-    ap.add_argument("--out-dir", default="docs/results", help="where the PNGs go (default: %(default)s)")
+    ap.add_argument("--out-dir", default="docs/results/table3", help="where the PNGs go (default: %(default)s)")
     ap.add_argument("--smooth", type=int, default=10, help="moving mean over this many rows (default: %(default)s)")
     ap.add_argument("--figs", default="4,5", help="which figures (default: %(default)s)")
     args = ap.parse_args(argv)

@@ -3,7 +3,7 @@ plus an animated GIF of one episode.
 
     .venv/bin/python -m experiments.plot_trajectories --checkpoint models/mine-v1
     .venv/bin/python -m experiments.plot_trajectories --checkpoint runs/t3-icm-original-s0 \\
-        --layouts original,complex --seed 0 --out docs/results/fig6_trajectories.png --gif docs/results/fig6_episode.gif
+        --layouts original,complex --seed 0 --out docs/results/table3/fig6_trajectories.png --gif docs/results/table3/fig6_episode.gif
 
 One panel per (layout, victim branch): the pair's deterministic episode with the victim forced
 into the left and then the right branch (episode seed ``--seed``, like ``python -m minesar.render
@@ -114,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--layouts", default="original,complex", help="comma list (default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0, help="episode seed (start jitter) (default: %(default)s)")
     ap.add_argument("--stage", type=int, choices=(1, 2), default=None, help="default: the policies' stage")
-    ap.add_argument("--out", default="docs/results/fig6_trajectories.png")
-    ap.add_argument("--gif", default="docs/results/fig6_episode.gif", help="animated episode ('' for none)")
+    ap.add_argument("--out", default="docs/results/table3/fig6_trajectories.png")
+    ap.add_argument("--gif", default="docs/results/table3/fig6_episode.gif", help="animated episode ('' for none)")
     ap.add_argument("--gif-branch", type=int, choices=(0, 1), default=1)
     ap.add_argument("--gif-every", type=int, default=3, help="one frame per this many control steps")
     ap.add_argument("--label", default=None, help="what the policies are, for the title (default: the path)")

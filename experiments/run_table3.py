@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "evaluation (default: --episodes); SAC's stage-1 rows always get --episodes")
     ap.add_argument("--eval-workers", type=int, default=2)
     ap.add_argument("--eval-seed", type=int, default=0, help="evaluation episode i uses seed EVAL_SEED+i")
-    ap.add_argument("--envs", type=int, default=16, help="learner envs (default: %(default)s, as docs/results/stage1.md)")
+    ap.add_argument("--envs", type=int, default=16, help="learner envs (default: %(default)s, as docs/results/stage1/README.md)")
     ap.add_argument("--train-workers", type=int, default=0,
                     help="learner env worker processes (default: the learner's own, which follows the machine)")
     ap.add_argument("--config", default="configs/paper.yaml")

@@ -1,7 +1,7 @@
-"""Build Table III from the committed result files, never from typing: docs/results/table3.md,
+"""Build Table III from the committed result files, never from typing: docs/results/table3/table3.md,
 and (with --readme) the README's results block between its marker comments.
 
-    .venv/bin/python -m experiments.table3                         # writes docs/results/table3.md
+    .venv/bin/python -m experiments.table3                         # writes docs/results/table3/table3.md
     .venv/bin/python -m experiments.table3 --readme README.md      # ... and rewrites README.md's block
     .venv/bin/python -m experiments.table3 --results DIR --out FILE --print
 
@@ -261,7 +261,7 @@ def readme_block(res: Results) -> str:
              f"Table III, task success (the UGV reaches the victim), mean over seeds (min–max), 1000 deterministic "
              f"episodes per evaluation; {_budget(res)}; training worlds {', '.join(worlds)}, each tested on its "
              "complex counterpart too (never trained on). SAC: UAV arrival (stage 1 only, as in the paper). "
-             "Detail, spreads and env steps: `docs/results/table3.md`.",
+             "Detail, spreads and env steps: `docs/results/table3/table3.md`.",
              "",
              *([] if res.evals else ["**Not run yet**: `.venv/bin/python -m experiments.run_table3` (hours), then "
                                      "`.venv/bin/python -m experiments.table3 --readme README.md`.", ""]),
@@ -290,7 +290,7 @@ def replace_block(text: str, block: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--results", default="docs/results/table3", help="folder of result files (default: %(default)s)")
-    ap.add_argument("--out", default="docs/results/table3.md", help="markdown to write (default: %(default)s)")
+    ap.add_argument("--out", default="docs/results/table3/table3.md", help="markdown to write (default: %(default)s)")
     ap.add_argument("--readme", default=None, help="also rewrite this file's table3 marker block (e.g. README.md)")
     ap.add_argument("--print", action="store_true", help="print the main tables to stdout")
     args = ap.parse_args(argv)

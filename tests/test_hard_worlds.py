@@ -36,7 +36,7 @@ def test_hard_worlds_differ_from_their_base_only_in_start_altitude(hard, base):
 
 
 def test_hard_is_the_ablation_layout_of_the_committed_runs():
-    """docs/results/stage1.md's low-start ablation ran on ablation-low-start.yaml: `hard` is it."""
+    """docs/results/stage1/README.md's low-start ablation ran on ablation-low-start.yaml: `hard` is it."""
     assert _fields("hard") == _fields(str(LAYOUT_DIR / "ablation-low-start.yaml"))
 
 

@@ -164,7 +164,7 @@ def test_plot_table3_bands_and_figures(tmp_path):
 
 
 def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
-    """README.md's Table III block and docs/results/table3.md, regenerated from
+    """README.md's Table III block and docs/results/table3/table3.md, regenerated from
     docs/results/table3/*.json by experiments.table3, are byte for byte what is committed."""
     root = Path(__file__).resolve().parents[1]
     res = table3.load_results(root / "docs" / "results" / "table3")
@@ -172,4 +172,4 @@ def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
     readme = (root / "README.md").read_text()
     i, j = readme.index(table3.BEGIN), readme.index(table3.END) + len(table3.END)
     assert readme[i:j] == table3.readme_block(res)
-    assert (root / "docs" / "results" / "table3.md").read_text() == table3.table3_markdown(res, "docs/results/table3")
+    assert (root / "docs" / "results" / "table3" / "table3.md").read_text() == table3.table3_markdown(res, "docs/results/table3")

@@ -54,7 +54,7 @@ agents:
     init_log_std: -1.0               # ours: initial Gaussian std 0.37. ML-Agents 0.28 starts at std 1 but
                                      # clips samples to [-3, 3] and divides by 3, i.e. std 1/3 in action
                                      # units; std 1 here crashes every early episode (measured: 0% vs 55%
-                                     # arrival after 230k steps, docs/results/stage1.md)
+                                     # arrival after 230k steps, docs/results/stage1/README.md)
   ugv:
     learning_rate: 2.0e-4            # paper
     beta: 0.03                       # paper

@@ -5,7 +5,7 @@
 
 # ours: the schedules (learning rate, entropy coefficient, clip range) decay linearly over the
 # run's own budget, so the policy settles by the end instead of stopping halfway down the
-# paper's 1e7 schedule (paper-protocol-v2 vs v1: complex 88.8 % vs 70.0 %, docs/results/generalisation.md)
+# paper's 1e7 schedule (paper-protocol-v2 vs v1: complex 88.8 % vs 70.0 %, docs/results/generalisation/README.md)
 max_steps: 3000000
 
 # the paper's protocol: train on the original geometry only, with obstacles, victim distance and

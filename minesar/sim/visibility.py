@@ -4,7 +4,7 @@ exploration-hard, measured with the env's own sensors.
 Why: the `hard` builtins claim that from the fork centre at the start altitude the victim's
 branch cannot be told, so the UAV has to climb or fly into a branch to find it (where, in
 our `original`, the outer down beams reach both victim places and hand it a vantage point,
-docs/results/stage1.md). A claim like that belongs to the observation, not to a sketch of
+docs/results/stage1/README.md). A claim like that belongs to the observation, not to a sketch of
 beam geometry: here the UAV is placed at the fork centre, rotated through every yaw, and the
 whole observation vector (``MineEnv._observe``, the same code that feeds training) is compared
 between the two victim branches. Identical vectors at every yaw = the branch cannot be told.

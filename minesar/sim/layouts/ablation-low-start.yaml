@@ -1,4 +1,4 @@
-# Ablation of original.yaml (docs/results/stage1.md): the UAV starts at 1.5 m instead of 2 m.
+# Ablation of original.yaml (docs/results/stage1/README.md): the UAV starts at 1.5 m instead of 2 m.
 # From the fork centre at that height its down beams do not reach the victim places, so it
 # has to climb or fly into a branch to find the victim: a harder exploration problem.
 name: original-low-start

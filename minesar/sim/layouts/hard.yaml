@@ -1,5 +1,5 @@
 # The exploration-hard world (builtin `hard`): original.yaml with the UAV starting at 1.5 m
-# instead of 2 m (the same as ablation-low-start.yaml, whose runs are in docs/results/stage1.md).
+# instead of 2 m (the same as ablation-low-start.yaml, whose runs are in docs/results/stage1/README.md).
 # From the fork centre at 1.5 m no down beam reaches either victim place at any yaw, so the
 # UAV cannot tell the victim's branch from there: it has to climb or fly into a branch
 # (exploration). minesar.sim.visibility checks this; tests/test_hard_worlds.py asserts it.
