@@ -19,9 +19,14 @@ The autopilot is recognised from its HEARTBEAT (``deploy.autopilot``): PX4 is fl
 ArduCopter in GUIDED_NOGPS after the bridge has checked (and if need be set, through the
 parameter protocol) GUID_OPTIONS bit 3 and ATC_ANGLE_BOOST = 0. If they cannot be set it
 refuses to fly (``VehicleRefused``), because the same thrust would mean something else.
+With ``uav_sensors`` the UAV's mine sensors and the episode announcements come on a second link
+(a companion's own sensors; ``deploy.mine_json``), position and attitude from the autopilot; a
+LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET on that link maps the autopilot's local frame into the
+mine's (``mine = R(-yaw) (local - offset)``).
 """
 from __future__ import annotations
 
+import math
 import re
 import select
 import time
@@ -41,7 +46,7 @@ from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
 from minesar.mavlink.commands import CommandEncoder, CommandScales, action_to_command
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
-from minesar.mavlink.telemetry import LocalPositionNED
+from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
 from minesar.stats import percentile, wilson_interval
 
 M = mavlink2
@@ -50,6 +55,25 @@ _ANNOUNCE = re.compile(r"^ep (\d+) (ready|start|end)\b ?(.*)$")
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
 PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
+
+
+def _to_mine(item: Any, off: tuple[float, float, float, float]) -> Any:
+    """An autopilot telemetry item in the mine's frame: ``mine = R(-yaw) (local - offset)``."""
+    ox, oy, oz, yaw = off
+    c, s = math.cos(yaw), math.sin(yaw)
+    if isinstance(item, LocalPositionNED):
+        dx, dy = item.x - ox, item.y - oy
+        return LocalPositionNED(c * dx + s * dy, -s * dx + c * dy, item.z - oz, c * item.vx + s * item.vy,
+                                -s * item.vx + c * item.vy, item.vz, item.time_boot_ms)
+    if isinstance(item, AttitudeQuaternion):
+        cw, sz = math.cos(yaw / 2), math.sin(-yaw / 2)  # q_yaw(-yaw) (x) q
+        w, x, y, z = item.w, item.x, item.y, item.z
+        return AttitudeQuaternion(cw * w - sz * z, cw * x - sz * y, cw * y + sz * x, cw * z + sz * w, item.rollspeed,
+                                  item.pitchspeed, item.yawspeed, item.time_boot_ms)
+    if isinstance(item, Attitude):
+        return Attitude(item.roll, item.pitch, math.atan2(math.sin(item.yaw - yaw), math.cos(item.yaw - yaw)),
+                        item.rollspeed, item.pitchspeed, item.yawspeed, item.time_boot_ms)
+    return item
 
 
 class VehicleLost(RuntimeError):
@@ -88,12 +112,14 @@ class VehicleSide:
     param_asked: float = 0.0
     streams_asked: float = 0.0
     last_text: str = ""
+    frame_offset: tuple[float, float, float, float] | None = None  # x, y, z, yaw: autopilot local -> mine
 
 
 class FlightBridge:
     def __init__(self, policy_dir: str | Path, uav: str, ugv: str | None = None, signing_key: bytes | None = None,
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
-                 lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print) -> None:
+                 lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
+                 uav_sensors: str | None = None) -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -110,6 +136,8 @@ class FlightBridge:
             self.ugv_table = ugv_command_table(self.manifest)
             self.sides["ugv"] = self._side("ugv", ugv, 2, signing_key)
         self.uav_encoder = CommandEncoder(BRIDGE_SYSTEM, BRIDGE_COMPONENT, 1, 1, signing_key)
+        self.sensor_link = UdpLink(uav_sensors) if uav_sensors else None
+        self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
         self.tlog = TlogWriter(tlog) if tlog else None
@@ -201,6 +229,8 @@ class FlightBridge:
                 if m.result == px4.ACCEPTED and side.requested_mode == side.profile.fly_mode and side.sending:
                     side.offboard_done = True
                 side.requested_mode = None
+        elif t == "LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET":
+            side.frame_offset = (m.x, m.y, m.z, m.yaw)
         elif t == "PARAM_VALUE":
             if side.params is None:
                 side.params = {}
@@ -216,6 +246,8 @@ class FlightBridge:
             item = side.decoder.convert(m)
             if item is None:
                 return
+            if side.frame_offset is not None:
+                item = _to_mine(item, side.frame_offset)
             side.telemetry = time.monotonic()
             if side.stale_reported:
                 self.log(f"[bridge] {side.name} telemetry back")
@@ -376,16 +408,18 @@ class FlightBridge:
         # sortie from the start.
         for s in self.sides.values():
             s.sending = True
-        links = {s.link.fileno(): s for s in self.sides.values()}
+        links = {s.link.fileno(): (s, s.link, s.reader) for s in self.sides.values()}
+        if self.sensor_link is not None:
+            links[self.sensor_link.fileno()] = (self.sides["uav"], self.sensor_link, self.sensor_reader)
         while not self.stop:
             ready, _, _ = select.select(list(links), [], [], 0.01)
             for fd in ready:
-                side = links[fd]
-                for data in side.link.recv_all():
+                side, link, reader = links[fd]
+                for data in link.recv_all():
                     t_recv = time.perf_counter()
                     if self.tlog:
                         self.tlog.write(data)
-                    for m in side.reader.read(data):
+                    for m in reader.read(data):
                         self._on_frame(side, m, t_recv)
             if self._ugv_pending and time.perf_counter() - self._ugv_pending[1] > _UGV_WAIT_S:
                 self._act_ugv(*self._ugv_pending)
@@ -416,5 +450,7 @@ class FlightBridge:
     def close(self) -> None:
         for s in self.sides.values():
             s.link.close()
+        if self.sensor_link is not None:
+            self.sensor_link.close()
         if self.tlog:
             self.tlog.close()

@@ -25,6 +25,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", required=True, help="exported folder (manifest.json + ONNX models)")
     ap.add_argument("--uav", default="udpin:0.0.0.0:14540", help="UAV link (default: %(default)s)")
     ap.add_argument("--ugv", default=None, help="UGV link, e.g. udpin:0.0.0.0:14541 (default: fly the UAV only)")
+    ap.add_argument("--uav-sensors", default=None,
+                    help="second UAV link for the mine sensors and announcements (deploy.mine_json), e.g. "
+                         "udpin:127.0.0.1:14570; position and attitude then come from the autopilot")
     ap.add_argument("--signing-key", default=None, help="MAVLink 2 signing key file (hex, raw 32 bytes or passphrase)")
     ap.add_argument("--episodes", type=int, default=None, help="stop after N episodes the vehicle announces")
     ap.add_argument("--json", default=None, help="write the summary (success rate, CI, latency) here")
@@ -42,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
         bridge = FlightBridge(args.policy, args.uav, args.ugv, key, args.episodes, args.tlog, args.stale_s,
-                              args.lost_s, args.connect_timeout)
+                              args.lost_s, args.connect_timeout, uav_sensors=args.uav_sensors)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

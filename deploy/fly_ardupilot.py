@@ -1,0 +1,108 @@
+"""Fly an exported policy through ArduCopter SITL (the real firmware) in the mine.
+
+    python -m deploy.fly_ardupilot --policy DIR --layout original --episodes 50 [--seed 0] \
+        [--speedup 5] [--json OUT] [--workdir DIR]
+
+Three processes, all on 127.0.0.1: ``deploy.mine_json`` (the mine as ArduPilot's JSON physics
+backend, mine sensors and episode announcements on a MAVLink link of their own), ArduCopter SITL
+(``--model JSON``; MAVLink to the bridge on serial0, to the world on serial1) and the flight
+bridge (``deploy.bridge.FlightBridge`` with ``uav_sensors``), which finds ArduCopter from its
+HEARTBEAT, sets GUID_OPTIONS / ATC_ANGLE_BOOST itself and flies GUIDED_NOGPS. Stage 1 (the UAV):
+the UGV would stay deploy.sitl's rover (docs/deploy.md, "ArduPilot").
+Needs scripts/build_ardupilot.sh to have run (exit 2 with the reason otherwise).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from deploy import ardupilot
+from deploy.link import free_udp_ports
+from deploy.quad import QuadParams
+
+ROOT = Path(__file__).resolve().parents[1]
+# ArduCopter settings for the mine (besides the motor conventions of deploy.quad): no fence, no
+# RC or battery failsafe (SITL has no radio or battery here), telemetry on serial1 for the world.
+FIRMWARE_PARAMS = {"FENCE_ENABLE": 0, "FS_THR_ENABLE": 0, "BATT_MONITOR": 0, "SERIAL1_PROTOCOL": 2,
+                   "SR1_EXTRA1": 0, "SR1_POSITION": 0}
+
+
+def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
+        workdir: str | Path | None = None, instance: int = 0, log=print, quad: QuadParams | None = None,
+        extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0) -> dict[str, Any]:
+    from deploy.bridge import FlightBridge
+    work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
+    work.mkdir(parents=True, exist_ok=True)
+    p_fc, p_world, p_sensors = free_udp_ports(3)
+    json_port = 9002 + 10 * instance
+    world_json = work / "world.json"
+    world = subprocess.Popen([sys.executable, "-m", "deploy.mine_json", "--layout", layout, "--seed", str(seed),
+                              "--episodes", str(episodes), "--port", str(json_port),
+                              "--autopilot", f"udpin:127.0.0.1:{p_world}", "--sensors", f"udpout:127.0.0.1:{p_sensors}",
+                              "--json", str(world_json)], cwd=ROOT, stdout=open(work / "world.log", "w"),
+                             stderr=subprocess.STDOUT)
+    params = {**(quad or QuadParams()).firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
+    sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
+                                    params=params, speedup=speedup, serials={1: f"udpclient:127.0.0.1:{p_world}"},
+                                    instance=instance)
+    t0 = time.monotonic()
+    time.sleep(0.5)
+    sitl.start()
+    bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
+                          uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
+                          stale_s=2.0, lost_s=10.0)
+    try:
+        summary = bridge.run()
+    finally:
+        bridge.close()
+        try:
+            world.wait(30)
+        except subprocess.TimeoutExpired:
+            world.terminate()
+            world.wait(10)
+        sitl.stop()
+    out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
+                           "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
+    try:
+        out["world"] = json.loads(world_json.read_text())
+    except (OSError, ValueError):
+        out["world"] = None
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deploy.fly_ardupilot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True, help="exported folder (python -m deploy.export)")
+    ap.add_argument("--layout", default="original")
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--speedup", type=float, default=5.0, help="SITL speed-up over real time (default 5)")
+    ap.add_argument("--instance", type=int, default=0, help="SITL instance (ports + 10 x N)")
+    ap.add_argument("--workdir", default=None, help="keep logs here (default: a temporary folder)")
+    ap.add_argument("--json", default=None, help="write the result here")
+    args = ap.parse_args(argv)
+    if ardupilot.binary() is None:
+        print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+    b, w = out["bridge"], out["world"] or {}
+    print(f"fly_ardupilot: {args.layout}: {b['episodes']} episodes, success {b['success_rate']:.1%} "
+          f"(95% CI {b['ci95'][0]:.1%} .. {b['ci95'][1]:.1%}), world {w.get('success_rate')}, "
+          f"{out['wall_s']:.0f} s wall", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""The sim-to-firmware gap: the same policies, seeds and mines through minesar.eval (the training
+simulator), deploy.sitl + deploy.fly (our MAVLink vehicle) and ArduCopter SITL (the real firmware,
+deploy.fly_ardupilot), stage 1 (the UAV: success = arrival over the victim).
+
+    python scripts/ardupilot_gap.py --models paper-protocol dr-full-v2 --layouts original complex \
+        --episodes 50 [--seed 0] [--speedup 5] [--out docs/results/ardupilot.json]
+    python scripts/ardupilot_gap.py --table docs/results/ardupilot.json   # the markdown table only
+
+Results merge into --out (one entry per model x layout x runner), so runs can be split; the
+table in docs/results/ardupilot.md is generated from that JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def export(model: str, out: Path) -> Path:
+    d = out / model
+    if not (d / "manifest.json").exists():
+        subprocess.run([sys.executable, "-m", "deploy.export", "--checkpoint", str(ROOT / "models" / model), "--out",
+                        str(d)], check=True, cwd=ROOT)
+    return d
+
+
+def run_eval(model: str, layout: str, episodes: int, seed: int) -> dict:
+    with tempfile.NamedTemporaryFile(suffix=".json") as f:
+        subprocess.run([sys.executable, "-m", "minesar.eval", "--checkpoint", str(ROOT / "models" / model), "--layout",
+                        layout, "--episodes", str(episodes), "--seed", str(seed), "--stage", "1", "--workers", "1",
+                        "--json", f.name], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        r = json.loads(Path(f.name).read_text())
+    return {"episodes": r["episodes"], "success_rate": r["success_rate"], "ci95": r["ci95"],
+            "collision_rate": r["collision_rate"], "timeout_rate": r["timeout_rate"]}
+
+
+def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
+    from deploy.bridge import FlightBridge
+    from deploy.link import free_udp_ports
+    from deploy.sitl import MineSITL
+    pu, pg = free_udp_ports(2)
+    sitl = MineSITL(layout, seed, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=0, lockstep=True,
+                    episodes=episodes, stage=1, quiet=True)
+    bridge = FlightBridge(policy, f"udpin:127.0.0.1:{pu}", None, episodes=episodes, log=lambda s: None)
+    out: dict = {}
+    th = threading.Thread(target=lambda: out.update(sitl.run()), daemon=True)
+    th.start()
+    try:
+        bridge.run()
+    finally:
+        bridge.close()
+        th.join(30)
+        sitl.stop = True
+    return {"episodes": out["episodes"], "success_rate": out["success_rate"], "ci95": out["ci95"],
+            "results": [r["success"] for r in out["results"]]}
+
+
+def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float) -> dict:
+    from deploy.fly_ardupilot import fly
+    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None)
+    w = o["world"] or {}
+    return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
+            "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
+            "wall_s": o["wall_s"], "speedup": speedup,
+            "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
+
+
+def table(data: dict) -> str:
+    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |",
+            "|---|---|---|---|---|---|---|"]
+    for key in sorted(data["runs"]):
+        e = data["runs"][key]
+        model, layout = key.split("/")
+        pct = lambda r: "-" if not r or r.get("success_rate") is None else f"{100 * r['success_rate']:.0f} %"  # noqa: E731
+        gap = "-"
+        if e.get("eval") and e.get("ardupilot") and e["ardupilot"].get("success_rate") is not None:
+            gap = f"{100 * (e['eval']['success_rate'] - e['ardupilot']['success_rate']):+.0f} points"
+        n = (e.get("ardupilot") or e.get("sitl") or e.get("eval") or {}).get("episodes", "-")
+        rows.append(f"| {model} | {layout} | {n} | {pct(e.get('eval'))} | {pct(e.get('sitl'))} | "
+                    f"{pct(e.get('ardupilot'))} | {gap} |")
+    return "\n".join(rows) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--models", nargs="+", default=["paper-protocol", "dr-full-v2"])
+    ap.add_argument("--layouts", nargs="+", default=["original", "complex"])
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--runners", nargs="+", default=["eval", "sitl", "ardupilot"], choices=["eval", "sitl", "ardupilot"])
+    ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "ardupilot.json"))
+    ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
+    ap.add_argument("--table", default=None, help="only print the table of this JSON")
+    args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.table).read_text())), end="")
+        return 0
+    out = Path(args.out)
+    data = json.loads(out.read_text()) if out.exists() else {"runs": {}}
+    data["command"] = " ".join(sys.argv)
+    for model in args.models:
+        policy = export(model, Path(args.onnx))
+        for layout in args.layouts:
+            key = f"{model}/{layout}"
+            entry = data["runs"].setdefault(key, {})
+            for runner in args.runners:
+                t0 = time.monotonic()
+                print(f"[gap] {key}: {runner} ({args.episodes} episodes, seed {args.seed})", flush=True)
+                if runner == "eval":
+                    r = run_eval(model, layout, args.episodes, args.seed)
+                elif runner == "sitl":
+                    r = run_sitl(policy, layout, args.episodes, args.seed)
+                else:
+                    r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup)
+                r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
+                entry[runner] = r
+                print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
+                out.parent.mkdir(parents=True, exist_ok=True)
+                out.write_text(json.dumps(data, indent=2))
+    md = out.with_suffix(".md")
+    md.write_text("# ArduCopter SITL vs deploy.sitl vs minesar.eval (stage 1, UAV arrival)\n\n"
+                  f"Generated by `python scripts/ardupilot_gap.py --table {out.name}` from `{out.name}`; "
+                  f"command: `{data['command']}`.\n\n" + table(data))
+    print(table(data), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""The mine world as ArduPilot's JSON backend, without the firmware: the motor-level body, the
+wire formats SIM_JSON reads and writes, and the frame map that keeps the EKF's world continuous."""
+from __future__ import annotations
+
+import math
+import re
+import struct
+
+import numpy as np
+import pytest
+
+from deploy.bridge import _to_mine
+from deploy.mine_json import SERVO_FORMAT, SERVO_MAGIC, FrameMap, json_frame, parse_servo
+from deploy.quad import MotorQuad, QuadParams
+from minesar.mavlink.telemetry import AttitudeQuaternion, LocalPositionNED
+
+
+def settle(q: MotorQuad, pwm, seconds: float, dt: float = 1 / 400) -> None:
+    for _ in range(int(seconds / dt)):
+        q.step(pwm, dt)
+
+
+def test_thrust_curve_inverts_ardupilots_linearisation() -> None:
+    P = QuadParams()
+    for f in (0.0, 0.05, 0.3, 0.5, 0.77, 1.0):
+        assert P.thrust_fraction(P.pwm_for(f)) == pytest.approx(f, abs=1e-9)
+    assert P.thrust_fraction(1000) == 0.0 and P.thrust_fraction(P.pwm_min + 0.1 * 1000) == 0.0  # below spin-min
+    assert P.thrust_fraction(2000) == 1.0
+    assert P.pwm_min < P.pwm_for(0.5) < P.pwm_max
+    fw = P.firmware_params()
+    assert fw["MOT_THST_EXPO"] == P.expo and fw["MOT_SPIN_MIN"] == P.spin_min and fw["FRAME_TYPE"] == 1
+
+
+def test_hover_and_specific_force() -> None:
+    q = MotorQuad()
+    hover = [q.p.pwm_for(q.p.hover_thrust)] * 4
+    q.thrust = [q.motor_max * q.p.hover_thrust] * 4  # motors already spun up
+    settle(q, hover, 1.0)
+    assert abs(q.vz) < 1e-3 and abs(q.z) < 1e-2          # hovers at the policy's hover thrust
+    ax, ay, az = q.accel_body
+    assert abs(ax) < 1e-6 and abs(ay) < 1e-6 and az == pytest.approx(-9.81, abs=1e-3)  # the IMU reads thrust, not g
+    q2 = MotorQuad()
+    settle(q2, [1000] * 4, 0.5)                           # motors off: free fall, accelerometer ~0 (drag only)
+    assert q2.vz > 3.0 and abs(q2.accel_body[2]) == pytest.approx(q2.p.drag * q2.vz, rel=1e-2)  # only drag
+
+
+def test_x_mixing_signs() -> None:
+    P = QuadParams()
+    lo, hi = P.pwm_for(0.45), P.pwm_for(0.55)
+    cases = {  # motors: 1 front-right CCW, 2 back-left CCW, 3 front-left CW, 4 back-right CW
+        "right up -> roll left (negative p)": ([hi, lo, lo, hi], lambda q: q.wx < -0.1 and abs(q.wy) < 1e-6),
+        "front up -> pitch up (positive q)": ([hi, lo, hi, lo], lambda q: q.wy > 0.1 and abs(q.wx) < 1e-6),
+        "CCW up -> yaw right (positive r)": ([hi, hi, lo, lo], lambda q: q.wz > 0.01 and abs(q.wx) < 1e-6),
+    }
+    for what, (pwm, ok) in cases.items():
+        q = MotorQuad()
+        settle(q, pwm, 0.1)
+        assert ok(q), (what, q.wx, q.wy, q.wz)
+
+
+def test_servo_packet_parsing() -> None:
+    pkt = struct.pack(SERVO_FORMAT, SERVO_MAGIC, 400, 7, *([1500] * 16))
+    assert parse_servo(pkt) == (400, 7, tuple([1500] * 16))
+    assert parse_servo(pkt[:-2]) is None                                          # short
+    assert parse_servo(struct.pack(SERVO_FORMAT, 29569, 400, 7, *([1500] * 16))) is None  # 32-channel magic
+    assert parse_servo(struct.pack(SERVO_FORMAT, SERVO_MAGIC, 0, 7, *([1500] * 16))) is None  # no frame rate
+
+
+def sim_json_parse(line: str) -> dict:
+    """What SIM_JSON::parse_sensors reads: strstr for the section then the key, skip `key":`, then
+    atof / sscanf("[%f, %f, %f]"). Fails (KeyError / ValueError) where the C parser would."""
+    out = {}
+    for section, key, n in (("", "timestamp", 0), ("imu", "gyro", 3), ("imu", "accel_body", 3), ("", "position", 3),
+                            ("", "velocity", 3), ("", "quaternion", 4)):
+        p = line.find(section) + len(section) + 1
+        i = line.find(key, p)
+        if i < 0:
+            raise KeyError(key)
+        v = line[i + len(key) + 2:]
+        if n == 0:
+            out[key] = float(re.match(r"[-+0-9.eE]+", v).group(0))
+        else:
+            m = re.match(r"\[" + r"\s*,\s*".join([r"([-+0-9.eE]+)"] * n) + r"\]", v)
+            if m is None:
+                raise ValueError(f"{key}: {v[:40]!r}")
+            out[key] = [float(g) for g in m.groups()]
+    return out
+
+
+def test_json_line_is_what_sim_json_parses() -> None:
+    raw = json_frame(12.345678, (0.1, -0.2, 0.3), (0.0, 0.5, -9.81), (3.0, -1.5, -2.0), (1.0, 0.0, -0.1),
+                     (0.99, 0.01, -0.02, 0.1))
+    assert raw.startswith(b"\n") and raw.endswith(b"\n") and b": " not in raw and b" " not in raw
+    got = sim_json_parse(raw.decode().strip())
+    assert got["timestamp"] == pytest.approx(12.345678)
+    assert got["gyro"] == pytest.approx([0.1, -0.2, 0.3])
+    assert got["accel_body"] == pytest.approx([0.0, 0.5, -9.81])
+    assert got["position"] == pytest.approx([3.0, -1.5, -2.0]) and got["quaternion"] == pytest.approx([0.99, 0.01, -0.02, 0.1])
+
+
+def test_frame_map_is_continuous_and_the_bridge_inverts_it() -> None:
+    rng = np.random.default_rng(0)
+    m = FrameMap()
+    for _ in range(20):
+        mine = tuple(rng.uniform(-10, 10, 3)) + (rng.uniform(-3, 3),)
+        last = tuple(rng.uniform(-30, 30, 3)) + (rng.uniform(-3, 3),)
+        m.place(mine, last)
+        px, py, pz = m.pos(*mine[:3])
+        assert (px, py, pz) == pytest.approx(last[:3], abs=1e-9)    # the firmware sees no jump
+        yaw = mine[3]
+        qm = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        qr = m.quat(*qm)
+        rep_yaw = math.atan2(2 * (qr[0] * qr[3] + qr[1] * qr[2]), 1 - 2 * (qr[2] ** 2 + qr[3] ** 2))
+        assert math.remainder(rep_yaw - last[3], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+        # the bridge maps reported telemetry back into the mine's frame
+        x, y, z = rng.uniform(-10, 10, 3)
+        vx, vy, vz = rng.uniform(-2, 2, 3)
+        rx, ry, rz = m.pos(x, y, z)
+        rvx, rvy, rvz = m.vec(vx, vy, vz)
+        off = (m.ox, m.oy, m.oz, m.yaw)
+        back = _to_mine(LocalPositionNED(rx, ry, rz, rvx, rvy, rvz, 5), off)
+        assert (back.x, back.y, back.z, back.vx, back.vy, back.vz) == pytest.approx((x, y, z, vx, vy, vz), abs=1e-9)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        qb = _to_mine(AttitudeQuaternion(*m.quat(*q), 0, 0, 0, 5), off)
+        assert np.allclose([qb.w, qb.x, qb.y, qb.z], q, atol=1e-9) or np.allclose([qb.w, qb.x, qb.y, qb.z], -q, atol=1e-9)
