@@ -4,7 +4,7 @@
 # (mutmut writes mutants/ there; the real tree is never touched) with a short, fast test
 # selection, and the kill rate is printed per module.
 #
-#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands (default: all)
+#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands security (default: all)
 #   MUTATION_JOBS=2 scripts/mutation.sh stage
 #   MUTATION_REPORT_ONLY=1 scripts/mutation.sh messages   # summarise the last run again
 #
@@ -34,9 +34,10 @@ declare -A SPEC=(
     [ppo_loss]="learner/ppo.py|minesar learner|tests/test_ppo_loss.py|learner.ppo.x_clipped_surrogate_loss__mutmut_* learner.ppo.x_clipped_value_loss__mutmut_*"
     [messages]="minesar/wire/messages.py|minesar|tests/test_wire_messages.py|"
     [commands]="minesar/mavlink/commands.py|minesar|tests/test_mavlink_commands.py|"
+    [security]="minesar/wire/security.py|minesar|tests/test_wire_security.py tests/test_authorization.py::test_no_actor_may_declare_a_queryable_or_reply tests/test_authorization.py::test_dictionary_users_and_actor_ids|"
 )
 MODULES=("$@")
-[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands)
+[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security)
 
 for m in "${MODULES[@]}"; do
     spec="${SPEC[$m]:-}"
