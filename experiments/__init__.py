@@ -10,8 +10,8 @@ default paths (``docs/results/``, ``configs/``, ``models/``, ``runs/``) are the 
 - Benchmarks: ``bench_env``, ``bench_learner``, ``bench_roofline``, ``bench_distributed``,
   ``bench_scaling``, ``bench_e2e``, ``bench_vs_sb3``, ``bench_deploy`` (``report_out``: their
   print-and-keep report tail).
-- Curves: ``plot_curves``, ``compare_curves``. Robustness: ``dr_falloff``. Baseline:
-  ``eval_scripted``. Soak: ``soak`` (``scripts/soak.sh``). The README's models table:
+- Curves: ``plot_curves``, ``compare_curves``. Robustness: ``dr_falloff``; the sim-to-firmware
+  gap (ArduCopter SITL): ``ardupilot_gap``. Baseline: ``eval_scripted``. Soak: ``soak`` (``scripts/soak.sh``). The README's models table:
   ``models_table``.
 
 Layering: ``experiments`` imports ``minesar``, ``learner``, ``actors`` and ``deploy``; none of
