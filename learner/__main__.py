@@ -43,6 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="never promote to stage 2 (the paper's UAV-only comparisons, Fig. 4)")
     ap.add_argument("--no-curiosity", action="store_true", help="turn the ICM off for both agents (the PPO2 baseline)")
     ap.add_argument("--seed", type=int, default=None, help="override the config seed")
+    ap.add_argument("--eval-every-steps", type=int, default=None,
+                    help="evaluate the policy every N env steps while training (the config's evaluation.every_steps; "
+                         "0: never): deterministic episodes on evaluation.layout in a niced process, into metrics.jsonl")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--device", default="cpu",
                     help="where the PPO-ICM updates run: cpu, cuda or cuda:N (default: %(default)s; see docs/distributed.md)")
@@ -100,6 +103,10 @@ def load_run_config(args: argparse.Namespace):
         cfg = dataclasses.replace(cfg, stop_at_steps=args.stop_at_steps)
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
+    if args.eval_every_steps is not None:
+        if args.eval_every_steps < 0:
+            raise ValueError(f"--eval-every-steps: must be >= 0, got {args.eval_every_steps}")
+        cfg = dataclasses.replace(cfg, evaluation=dataclasses.replace(cfg.evaluation, every_steps=args.eval_every_steps))
     if args.max_lag is not None:
         cfg = dataclasses.replace(cfg, max_policy_lag=args.max_lag)
     if args.single_stage:

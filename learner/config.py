@@ -77,6 +77,18 @@ class StageConfig:
 
 
 @dataclass
+class EvalConfig:
+    """Periodic evaluation while training (learner/periodic_eval.py): deterministic episodes of a
+    fixed layout in a spawned, niced process, so the run says when its policy became good."""
+
+    every_steps: int = _p(0, 0, None)        # env steps between evaluations; 0: none
+    episodes: int = _p(100, 1, None)         # deterministic episodes per evaluation
+    layout: str = _p("original")             # evaluated fixed (no randomisation)
+    seed: int = _p(1_000_000, 0, None)       # episode seeds SEED.. (apart from minesar.eval's 0..999)
+    from_stage: int = _p(2, 1, 2)            # evaluate from this stage on (2: the task is the UGV's)
+
+
+@dataclass
 class TrainerConfig:
     agents: dict[str, AgentConfig] = field(default_factory=lambda: default_agents())
     max_steps: int = _p(10_000_000, 1, None)  # env steps over which schedules decay; training stops there
@@ -99,6 +111,7 @@ class TrainerConfig:
     # the world the run trains in (layout, randomisation, vehicle): recorded in config.yaml and
     # checkpoints, sent to every actor with the weights (minesar.sim.env_config)
     env: EnvConfig = field(default_factory=EnvConfig)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
 
 
 def default_agents() -> dict[str, AgentConfig]:
@@ -188,6 +201,7 @@ def config_from_dict(data: Mapping[str, Any] | None) -> TrainerConfig:
     agents_data = data.pop("agents", None) or {}
     stage_data = data.pop("stage", None)
     env_data = data.pop("env", None)
+    eval_data = data.pop("evaluation", None)
     if env_data is not None and not isinstance(env_data, Mapping):
         raise ValueError(f"env: expected a mapping, got {type(env_data).__name__}")
     if not isinstance(agents_data, Mapping):
@@ -198,6 +212,12 @@ def config_from_dict(data: Mapping[str, Any] | None) -> TrainerConfig:
     cfg = _build(TrainerConfig, data, "", base)
     cfg.stage = _build(StageConfig, stage_data, "stage.", base.stage)
     cfg.env = EnvConfig.from_dict(env_data, "env")
+    cfg.evaluation = _build(EvalConfig, eval_data, "evaluation.", base.evaluation)
+    from minesar.sim.layout import LayoutError, load_layout
+    try:
+        load_layout(cfg.evaluation.layout)
+    except LayoutError as e:
+        raise ValueError(f"evaluation.layout: {e}") from None
     cfg.agents = {a: _build(AgentConfig, agents_data.get(a), f"agents.{a}.", base.agents[a]) for a in AGENTS}
     for a, ac in cfg.agents.items():
         if ac.batch_size > ac.buffer_size:

@@ -27,6 +27,7 @@ from learner.config import TrainerConfig, save_config
 from learner.ppo import AgentTrainer
 from learner.stage import StageController
 from learner.memtrace import MemoryTrace
+from learner.periodic_eval import PeriodicEvaluator
 from learner.tensorboard import TensorBoardLog
 from minesar.metrics import append_row
 from minesar.nn.policy import save_policy
@@ -114,6 +115,9 @@ class LearnerCore:
         self.per_actor: dict[str, int] = defaultdict(int)
         self._pending_uav_returns: list[float] = list(saved_buffers.get("pending_uav_returns", []))
         self.memtrace = MemoryTrace.from_env()  # MINESAR_TRACEMALLOC=N: where memory goes, every N updates
+        ev = config.evaluation
+        self.evaluator = PeriodicEvaluator(ev.every_steps, ev.episodes, ev.layout, ev.seed, ev.from_stage,
+                                           self.run_dir, start_steps=self.env_steps) if ev.every_steps else None
 
     # Samples are counted (env_steps, Algorithm 1) when they arrive, so samples buffered for the
     # next update are saved with the checkpoint and come back on resume: none is counted and lost.
@@ -234,6 +238,11 @@ class LearnerCore:
             m["provenance"] = self.provenance
             self.provenance = None
         m.update(extra or {})
+        if self.evaluator is not None:
+            m.update(self.evaluator.poll())
+            if self.evaluator.due(self.env_steps, self.stage):
+                self.evaluator.submit(self.policy_states(), self.version, self.env_steps, self.counters["wall_s"],
+                                      self.stage)
         for a in AGENTS:
             for k, v in self.windows[a].summary().items():
                 m[f"{a}/{k}"] = v
@@ -248,6 +257,12 @@ class LearnerCore:
         self.save_checkpoint()
         self.memtrace.tick(self.counters["updates"])
         return m
+
+    def close(self) -> None:
+        """Stop what the core started (the periodic evaluator)."""
+        if self.evaluator is not None:
+            self.evaluator.close()
+            self.evaluator = None
 
     # ------------------------------------------------------------------ weights & checkpoints
     def policy_states(self) -> dict[str, dict[str, Any]]:

@@ -141,6 +141,7 @@ class LocalTrainer:
         finally:
             self.stop.set()
             core.save_checkpoint()
+            core.close()
             for p in self.procs:
                 p.join(timeout=5)
                 if p.is_alive():

@@ -24,6 +24,11 @@ class ProgressPrinter:
     def update(self, m: dict[str, Any], alive: int | None = None, force: bool = False) -> None:
         if self.quiet:
             return
+        if "eval/success_rate" in m:  # a periodic evaluation finished: always said
+            print(f"** eval at env step {m['eval/env_steps']:,} (v{m['eval/version']}, {m['eval/wall_s']:.0f} s of "
+                  f"training): {m['eval/episodes']} episodes on the evaluation layout, success "
+                  f"{_pct(m['eval/success_rate']).strip()}, UAV arrival {_pct(m['eval/uav_arrival_rate']).strip()}, "
+                  f"collisions {_pct(m['eval/collision_rate']).strip()}", file=self.stream, flush=True)
         now = time.monotonic()
         if not force and now - self._last < self.every_s:
             return

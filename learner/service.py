@@ -96,12 +96,19 @@ class ServiceOptions:
     max_actors: int = 1024                # liveliness tokens counted as members ("too_many_actors")
     status_max_actors: int = 1024         # actors in the status table ("status_ids" beyond)
     dropped_keep_max_bytes: int = 64 * 2**20  # post-mortem payloads kept in runs/<run>/dropped/
+    # Zenoh sessions (actor processes, one each) the learner accepts: each can have messages in
+    # reassembly (up to 17 MiB each, zenoh "rx/max_message_size"), so their number is a memory bound too
+    max_sessions: int = 256
 
 
 class LearnerService:
     def __init__(self, cfg: TrainerConfig, run_dir: str, opts: ServiceOptions, resume: bool = False) -> None:
         self.cfg, self.opts = cfg, opts
         self.zcfg = zenoh_config(listen=[opts.listen, *opts.extra_listen], auth_dictionary=opts.auth, tls=opts.tls)
+        # zenoh's own bounds, before any of ours runs: no message reassembled beyond the largest
+        # legal one we receive (a trajectory), and not more sessions than max_sessions
+        self.zcfg.rx_max_message_bytes = MAX_MESSAGE_BYTES["traj"] + 2**20
+        self.zcfg.max_sessions = opts.max_sessions
         # the env is the run's: every weights message carries it and actors build their envs from it
         self._env_wire = cfg.env.to_wire()
         self.core = LearnerCore(cfg, run_dir, resume=resume, meta={"listen": opts.listen, **cfg.env.flags()},
@@ -276,7 +283,8 @@ class LearnerService:
     def _on_query(self, query) -> None:
         data = self._latest
         if data:
-            query.reply(weights_key(self.run_id), data)
+            import zenoh  # DROP: a querier that stops reading must not hold a Zenoh thread (the actor asks again)
+            query.reply(weights_key(self.run_id), data, congestion_control=zenoh.CongestionControl.DROP)
 
     # ------------------------------------------------------------------ main loop
     def _publish_weights(self) -> None:
@@ -354,7 +362,10 @@ class LearnerService:
         session = open_session(self.zcfg)
         t0 = time.monotonic()
         try:
-            self.weights_pub = declare_publisher(session, weights_key(self.run_id))
+            # DROP where a subscriber's queue is full: one frozen subscriber held every weights put for
+            # up to block_close_after_ms (60 s) and stopped training (tests/test_hostile_peer.py); an
+            # actor that missed a message gets the next one or queries (actors/actor.py)
+            self.weights_pub = declare_publisher(session, weights_key(self.run_id), latest_only=True)
             self._publish_weights()
             subs = [
                 session.declare_subscriber(traj_sub_key(self.run_id), self._on_traj),
@@ -398,6 +409,7 @@ class LearnerService:
                     self.progress.update(m, alive=alive)
         finally:
             self._stop.set()  # the subscriber callbacks stop queueing
+            self.core.close()
             try:
                 for s in locals().get("subs", []):
                     s.undeclare()

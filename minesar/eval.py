@@ -4,7 +4,9 @@
         --episodes 1000 --workers 2 --seed 0 [--json OUT]
 
 --checkpoint takes a learner checkpoint (.pt), a run folder (its latest checkpoint) or a
-folder with uav.pt/ugv.pt policy files. Success is the paper's Table III measure: the UGV
+folder with uav.pt/ugv.pt policy files. Without --layout or a --randomize-* flag the episodes
+run in the env the run recorded (its config's env: section); with one, in the env the flags
+describe (a --layout alone is that layout, fixed). Success is the paper's Table III measure: the UGV
 reaches the victim (planar distance < theta_1); for a stage-1 checkpoint, the UAV's arrival.
 """
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from minesar.nn.policy import Policy, load_policy
 from minesar.nn.serialize import from_safe, safe_torch_load
+from minesar.sim.env_config import EnvConfig
 from minesar.sim.spec import AGENTS
 from minesar.stats import wilson_interval  # noqa: F401  (re-exported: minesar.eval.wilson_interval)
 
@@ -99,78 +102,143 @@ def run_policy_episode(env, policies: dict[str, Policy], seed: int, options: dic
     return {"success": env.task_success, "returns": dict(env.returns)}
 
 
-class EvalJob(NamedTuple):
-    """One worker's share of an evaluation (picklable for the spawn pool)."""
-
-    path: str
-    layout: str
-    stage: int
-    seeds: list[int]
-    lockstep: int = 16
-    randomize_layout: bool = False
-    vehicle: dict | None = None
-    randomize_mine: bool | dict = False
-
-
-def _episodes(job: tuple) -> list[dict[str, Any]]:
-    path, layout, stage, seeds, lockstep, randomize, vehicle, mine = EvalJob(*job)
-    import torch
-    torch.set_num_threads(1)
-    from minesar.sim import make_env
-    policies, _ = load_agents(path)
-    out: list[dict[str, Any]] = []
-    envs = [make_env(layout, stage=stage, randomize_layout=randomize, randomize_mine=mine, vehicle_randomization=vehicle)
-            for _ in range(min(lockstep, len(seeds)))]
+def run_episodes(policies: dict[str, Policy], env: EnvConfig, stage: int, seeds: list[int],
+                 lockstep: int = 16) -> list[dict[str, Any]]:
+    """The evaluation loop every path uses (this CLI, the learner's periodic evaluation, the
+    baselines): deterministic episodes of ``env``, one per seed, ``lockstep`` envs at a time
+    with one batched forward pass per agent and step. One dict per episode (`summarize`)."""
+    base = env.load_layout()
+    envs = [env.make_env(stage=stage, layout=base) for _ in range(min(lockstep, len(seeds)))]
     queue = list(seeds)
-    obs: list[dict | None] = [None] * len(envs)
-    for i, env in enumerate(envs):
-        obs[i], _ = env.reset(seed=queue.pop(0))
+    obs: list[dict] = [e.reset(seed=queue.pop(0))[0] for e in envs]
+    out: list[dict[str, Any]] = []
     active = list(range(len(envs)))
     while active:
+        actions: dict[int, dict[str, Any]] = {i: {} for i in active}
         for agent in AGENTS:
             idx = [i for i in active if agent in envs[i].agents]
             if not idx:
                 continue
             acts = policies[agent].act(np.stack([obs[i][agent] for i in idx]), deterministic=True)
             for k, i in enumerate(idx):
-                envs[i]._pending = getattr(envs[i], "_pending", {})
-                envs[i]._pending[agent] = acts[k] if agent == "uav" else int(acts[k])
+                actions[i][agent] = acts[k] if agent == "uav" else int(acts[k])
         still = []
         for i in active:
-            env = envs[i]
-            o, *_ = env.step(env._pending)
-            env._pending = {}
+            e = envs[i]
+            o, *_ = e.step(actions[i])
             obs[i] = {**obs[i], **o}
-            if env.agents:
+            if e.agents:
                 still.append(i)
                 continue
-            oc = env.outcome
-            out.append({"success": env.task_success, "uav_arrived": oc["uav"]["arrived"],
+            oc = e.outcome
+            out.append({"success": e.task_success, "uav_arrived": oc["uav"]["arrived"],
                         "collided": oc["uav"]["collided"] or oc["ugv"]["collided"],
                         "timeout": oc["uav"]["timeout"] or oc["ugv"]["timeout"],
-                        "time_s": env.t * env.dt, "uav_return": env.returns["uav"], "ugv_return": env.returns["ugv"]})
+                        "time_s": e.t * e.dt, "uav_return": e.returns["uav"], "ugv_return": e.returns["ugv"]})
             if queue:
-                obs[i], _ = env.reset(seed=queue.pop(0))
+                obs[i], _ = e.reset(seed=queue.pop(0))
                 still.append(i)
         active = still
     return out
 
 
+def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rates with the success's 95 % Wilson interval, from `run_episodes`' dicts."""
+    n = len(results)
+    if n == 0:
+        raise ValueError("summarize: no episodes")
+    k = sum(r["success"] for r in results)
+    lo, hi = wilson_interval(k, n)
+    return {"episodes": n, "success_rate": k / n, "ci95": [lo, hi],
+            "uav_arrival_rate": sum(r["uav_arrived"] for r in results) / n,
+            "collision_rate": sum(r["collided"] for r in results) / n,
+            "timeout_rate": sum(r["timeout"] for r in results) / n,
+            "mean_episode_s": float(np.mean([r["time_s"] for r in results])),
+            "mean_uav_return": float(np.mean([r["uav_return"] for r in results]))}
+
+
+class EvalJob(NamedTuple):
+    """One worker's share of an evaluation (picklable for the spawn pool)."""
+
+    path: str
+    env: EnvConfig
+    stage: int
+    seeds: list[int]
+    lockstep: int = 16
+
+
+def _episodes(job: EvalJob) -> list[dict[str, Any]]:
+    import torch
+    torch.set_num_threads(1)
+    policies, _ = load_agents(job.path)
+    return run_episodes(policies, job.env, job.stage, job.seeds, job.lockstep)
+
+
+def recorded_env(path: str | Path) -> EnvConfig | None:
+    """The env a checkpoint, run folder or policy folder was trained in: the config's ``env``
+    (this version on), else the flags older runs recorded; None when nothing is recorded."""
+    p = Path(path)
+    config: Any = None
+    if p.is_file():
+        try:
+            config = _read_checkpoint(p).get("config")
+        except ValueError:
+            return None
+        if not isinstance(config, dict):
+            return None
+    else:
+        for folder in (p, p.parent):
+            if (folder / "config.yaml").is_file():
+                import yaml
+                try:
+                    config = yaml.safe_load((folder / "config.yaml").read_text())
+                except yaml.YAMLError:
+                    return None
+                break
+    if not isinstance(config, dict):
+        return None
+    if isinstance(config.get("env"), dict):
+        return EnvConfig.from_dict(config["env"], where=f"{p}: env")
+    legacy = (config.get("provenance") or {}).get("env") if isinstance(config.get("provenance"), dict) else None
+    if not isinstance(legacy, dict) or not isinstance(legacy.get("layout"), str):
+        return None
+    randomize = next((r for r in ("obstacles", "layout", "mine") if legacy.get(f"randomize_{r}")), "none")
+    vehicle = legacy.get("vehicle_randomization")
+    return EnvConfig.from_dict({"layout": legacy["layout"], "randomize": randomize,
+                                "randomize_vehicle": bool(vehicle),
+                                "vehicle_ranges": vehicle if isinstance(vehicle, dict) else {}},
+                               where=f"{p}: provenance.env")
+
+
+def legacy_env(layout: str = "original", randomize_layout: bool = False, vehicle_scale: float | None = None,
+               vehicle: dict | None = None, randomize_mine: bool | dict = False) -> EnvConfig:
+    """The `EnvConfig` of `evaluate`'s older keyword arguments."""
+    if vehicle is not None and vehicle_scale is not None:
+        raise ValueError("evaluate: give vehicle_scale or vehicle, not both")
+    from minesar.sim.vehicle_noise import VehicleRandomization
+    if vehicle is not None:
+        vehicle = VehicleRandomization.from_dict(vehicle).to_dict()  # refuse a bad one before any worker starts
+    elif vehicle_scale is not None:
+        vehicle = VehicleRandomization().scaled(vehicle_scale).to_dict()
+    if randomize_layout and randomize_mine:
+        raise ValueError("evaluate: randomize_layout and randomize_mine: choose one")
+    randomize = "layout" if randomize_layout else ("mine" if randomize_mine else "none")
+    ranges = dict(randomize_mine) if isinstance(randomize_mine, dict) else {}
+    return EnvConfig.from_dict({"layout": layout, "randomize": randomize, "ranges": ranges,
+                                "randomize_vehicle": vehicle is not None, "vehicle_ranges": vehicle or {}})
+
+
 def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1000, workers: int = 2,
              seed: int = 0, stage: int | None = None, randomize_layout: bool = False,
              vehicle_scale: float | None = None, vehicle: dict | None = None,
-             randomize_mine: bool | dict = False) -> dict[str, Any]:
-    """``vehicle_scale``: None, the nominal vehicle; k, every episode draws a vehicle from the
-    training ranges of `VehicleRandomization` widened k times (1: what --randomize-vehicle trains on).
+             randomize_mine: bool | dict = False, env: EnvConfig | None = None) -> dict[str, Any]:
+    """Deterministic episodes with seeds ``seed .. seed + episodes - 1`` in ``env`` (default:
+    the env the other keywords describe: ``layout`` fixed, or randomised). ``vehicle_scale``:
+    None, the nominal vehicle; k, every episode draws a vehicle from the training ranges of
+    `VehicleRandomization` widened k times (1: what --randomize-vehicle trains on).
     ``vehicle``: any `VehicleRandomization` as a dict instead (experiments.dr_falloff varies one range)."""
-    if vehicle is not None and vehicle_scale is not None:
-        raise ValueError("evaluate: give vehicle_scale or vehicle, not both")
-    if vehicle is not None:
-        from minesar.sim.vehicle_noise import VehicleRandomization
-        vehicle = VehicleRandomization.from_dict(vehicle).to_dict()  # refuse a bad one before any worker starts
-    elif vehicle_scale is not None:
-        from minesar.sim.vehicle_noise import VehicleRandomization
-        vehicle = VehicleRandomization().scaled(vehicle_scale).to_dict()
+    if env is None:
+        env = legacy_env(layout, randomize_layout, vehicle_scale, vehicle, randomize_mine)
     checkpoint = resolve_checkpoint(checkpoint)  # once: the workers read the same file
     policies, trained_stage = load_agents(checkpoint)
     stage = stage or trained_stage
@@ -179,26 +247,20 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     seeds = [seed + i for i in range(episodes)]
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     t = time.perf_counter()
-    jobs = [EvalJob(str(checkpoint), layout, stage, c, 16, randomize_layout, vehicle, randomize_mine) for c in chunks]
+    jobs = [EvalJob(str(checkpoint), env, stage, c) for c in chunks]
     if workers > 1:
         with mp.get_context("spawn").Pool(len(jobs)) as pool:
             results = [r for part in pool.map(_episodes, jobs) for r in part]
     else:
         results = [r for job in jobs for r in _episodes(job)]
-    n = len(results)
-    k = sum(r["success"] for r in results)
-    lo, hi = wilson_interval(k, n)
+    vehicle_dict = env.vehicle().to_dict() if env.randomize_vehicle else None
     return {
-        "checkpoint": str(checkpoint), "layout": "random" if randomize_layout else ("mine" if randomize_mine else layout),
-        "mine_ranges": {k: list(v) for k, v in randomize_mine.items()} if isinstance(randomize_mine, dict) else None,
-        "stage": stage,
-        "episodes": n, "seed": seed, "vehicle_scale": vehicle_scale, "vehicle_randomization": vehicle,
-        "success_rate": k / n, "ci95": [lo, hi],
-        "uav_arrival_rate": sum(r["uav_arrived"] for r in results) / n,
-        "collision_rate": sum(r["collided"] for r in results) / n,
-        "timeout_rate": sum(r["timeout"] for r in results) / n,
-        "mean_episode_s": float(np.mean([r["time_s"] for r in results])),
-        "mean_uav_return": float(np.mean([r["uav_return"] for r in results])),
+        "checkpoint": str(checkpoint),
+        "layout": {"layout": "random", "mine": "mine"}.get(env.randomize, env.layout),
+        "mine_ranges": dict(env.ranges) if env.randomize == "mine" and env.ranges else None,
+        "env": env.to_dict(), "stage": stage, "seed": seed, "vehicle_scale": vehicle_scale,
+        "vehicle_randomization": vehicle_dict,
+        **summarize(results),
         "wall_s": time.perf_counter() - t,
     }
 
@@ -207,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m minesar.eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", required=True, help="learner checkpoint, run folder, or policy folder")
-    ap.add_argument("--layout", default="original", help="a builtin (original, complex, hard, hard-complex) or a layout YAML file")
+    ap.add_argument("--layout", default=None,
+                    help="a builtin (original, complex, hard, hard-complex) or a layout YAML file, fixed unless a "
+                         "--randomize-* flag says otherwise (default: the env the run recorded, as it trained)")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")
@@ -229,10 +293,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --randomize-vehicle: SCALE must be >= 0, got {args.randomize_vehicle}", file=sys.stderr)
         return 2
     try:
-        from minesar.sim import load_layout
-        load_layout(args.layout)
-        res = evaluate(args.checkpoint, args.layout, args.episodes, args.workers, args.seed, args.stage,
-                       args.randomize_layout, args.randomize_vehicle, randomize_mine=args.randomize_mine)
+        told = args.layout is not None or args.randomize_layout or args.randomize_mine \
+            or args.randomize_vehicle is not None
+        env = None
+        if not told:
+            env = recorded_env(resolve_checkpoint(args.checkpoint))
+            print(f"env: {env.describe() if env else 'original, fixed (the run recorded none)'} "
+                  f"({'recorded by the run' if env else 'default'}; --layout L evaluates elsewhere)")
+        if env is None:
+            env = legacy_env(args.layout or "original", args.randomize_layout, args.randomize_vehicle,
+                             randomize_mine=args.randomize_mine)
+        res = evaluate(args.checkpoint, episodes=args.episodes, workers=args.workers, seed=args.seed,
+                       stage=args.stage, env=env)
+        res["vehicle_scale"] = args.randomize_vehicle
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -9,7 +9,8 @@ import torch
 
 from learner.config import default_config
 from learner.core import LearnerCore
-from minesar.eval import _episodes, load_agents, run_policy_episode
+from minesar.eval import load_agents, run_episodes, run_policy_episode
+from minesar.sim.env_config import EnvConfig
 from minesar.mavlink.commands import CommandScales, RateThrustCommand, command_to_action
 from minesar.sim import make_env
 
@@ -39,8 +40,8 @@ def hovering_checkpoint(tmp_path) -> str:
 def test_batched_eval_equals_one_episode_at_a_time(tmp_path):
     path = hovering_checkpoint(tmp_path)
     seeds = [11, 12, 13, 14, 15, 16, 17]
-    batched = _episodes((path, "original", 2, seeds, 3, False))   # 3 envs in lockstep, refilled 4 times
     policies, _ = load_agents(path)
+    batched = run_episodes(policies, EnvConfig(), 2, seeds, lockstep=3)   # 3 envs in lockstep, refilled 4 times
     env = make_env("original", stage=2)
     single = {}
     for s in seeds:

@@ -28,3 +28,10 @@ stage:
   # The paper's 500 k steps of proof cost a third of a 1.5 M run before the UGV starts learning;
   # 200 k steps still span hundreds of episodes on redrawn worlds.
   count: 20
+
+# ours: the run evaluates itself (learner/periodic_eval.py): every 100 k env steps from stage 2 on,
+# 100 deterministic episodes on the fixed original layout in a niced process; eval/* in metrics.jsonl
+evaluation:
+  every_steps: 100000
+  episodes: 100
+  layout: original

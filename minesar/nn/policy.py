@@ -66,6 +66,12 @@ def save_policy(path: str | Path, agent: str, model: ActorCritic, normalizer: Ru
     return atomic_torch_save(to_safe(state), path)
 
 
+def save_policy_state(path: str | Path, state: Mapping[str, Any]) -> Path:
+    """Write an in-memory policy state (`make_policy_state`'s form) as a policy file, atomically."""
+    _check_state(state, None, str(path))
+    return atomic_torch_save(to_safe(dict(state)), path)
+
+
 def _check_state(state: Mapping[str, Any], agent: str | None, source: str) -> str:
     if not isinstance(state, Mapping):
         raise ValueError(f"{source}: not a policy (got {type(state).__name__})")

@@ -1,0 +1,91 @@
+"""The run's env as one typed config: validated once, recorded, carried, evaluated in."""
+from __future__ import annotations
+
+import dataclasses
+
+import msgpack
+import pytest
+import yaml
+
+from learner.__main__ import build_parser, load_run_config
+from learner.config import config_from_dict, config_to_dict, load_config, save_config
+from minesar.eval import legacy_env, recorded_env
+from minesar.sim.env_config import EnvConfig, EnvConfigError
+from minesar.sim.layout import load_layout
+
+
+@pytest.mark.parametrize("bad, names", [
+    ({"randomize": "teleport"}, "env.randomize"),
+    ({"layot": "original"}, "env.layot: unknown key"),
+    ({"layout": "nowhere.yaml"}, "env.layout"),
+    ({"ranges": {"pillars": [2, 4]}}, "env.ranges: given, but env.randomize is 'none'"),
+    ({"randomize": "obstacles", "ranges": {"tunnel_width": [3, 4]}}, "env.ranges.tunnel_width: unknown"),
+    ({"randomize": "obstacles", "ranges": {"pillars": [6, 2]}}, "env.ranges"),
+    ({"randomize": "obstacles", "ranges": {"pillars": ["a", 2]}}, "env.ranges.pillars[0]"),
+    ({"randomize": "mine", "ranges": {"width": [9.0, float("nan")]}}, "not a finite number"),
+    ({"randomize_vehicle": "yes"}, "env.randomize_vehicle"),
+    ({"vehicle_ranges": {"mass_jitter": 0.1}}, "env.vehicle_ranges: given, but"),
+    ({"randomize_vehicle": True, "vehicle_ranges": {"mass_jitter": 1.5}}, "env.vehicle_ranges"),
+])
+def test_a_bad_env_is_refused_naming_the_key(bad, names):
+    with pytest.raises(EnvConfigError, match=names.replace("[", r"\[").replace("(", r"\(")):
+        EnvConfig.from_dict(bad)
+
+
+def test_the_ranges_reach_the_generator_every_episode():
+    env = EnvConfig.from_dict({"randomize": "obstacles", "ranges": {"pillars": [7, 7], "rocks": [0, 0]}})
+    e = env.make_env(stage=1)
+    for seed in range(5):
+        e.reset(seed=seed)
+        kinds = [o.kind for o in e.layout.obstacles]
+        assert kinds.count("rock") == 0 and 5 <= kinds.count("pillar") <= 7  # 7 asked; the gap rule may drop some
+    assert EnvConfig.from_dict({"randomize": "obstacles"}).make_env(stage=1).randomize_obstacles is True
+
+
+def test_config_yaml_records_the_env_and_reads_back_equal(tmp_path):
+    cfg = load_config("configs/recipe.yaml")
+    assert cfg.env.randomize == "obstacles" and cfg.env.ranges["pillars"] == [3, 8]
+    save_config(cfg, tmp_path / "config.yaml", provenance={"env": cfg.env.provenance()})
+    again = load_config(tmp_path / "config.yaml")
+    assert again == cfg and again.env == cfg.env
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text())["env"]["ranges"]["rocks"] == [2, 8]
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+
+
+def test_the_wire_form_carries_the_geometry_so_a_missing_file_does_not_matter(tmp_path):
+    f = tmp_path / "site.yaml"
+    lay = dataclasses.replace(load_layout("original"), name="site", tunnel_width=10.0)
+    f.write_text(yaml.safe_dump({k: v for k, v in lay.to_dict().items() if k != "generator"}))
+    env = EnvConfig(layout=str(f), randomize="obstacles").validate()
+    wire = msgpack.unpackb(msgpack.packb(env.to_wire()))
+    f.unlink()                                       # the actor's machine has no such file
+    got = EnvConfig.from_wire(wire)
+    assert got.load_layout().tunnel_width == 10.0 and got.randomize == "obstacles"
+
+
+def test_learner_flags_override_the_configs_env_and_a_new_randomiser_drops_the_old_ranges():
+    p = build_parser()
+    cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml"]))
+    assert cfg.env.randomize == "obstacles" and cfg.env.ranges
+    cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml", "--randomize-mine", "--randomize-vehicle"]))
+    assert cfg.env.randomize == "mine" and cfg.env.ranges == {} and cfg.env.randomize_vehicle
+    cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml", "--layout", "complex", "--no-randomize"]))
+    assert cfg.env.layout == "complex" and cfg.env.randomize == "none"
+    with pytest.raises(SystemExit):  # one randomisation per run
+        p.parse_args(["--randomize-mine", "--randomize-obstacles"])
+    with pytest.raises(ValueError, match="env.layout"):
+        load_run_config(p.parse_args(["--layout", "no-such-layout"]))
+
+
+def test_eval_uses_the_recorded_env_of_new_and_old_runs(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = load_config("configs/recipe.yaml")
+    save_config(cfg, run / "config.yaml")
+    assert recorded_env(run) == cfg.env
+    # a shipped model from before the env section: its provenance flags
+    old = recorded_env("models/paper-protocol-v2")
+    assert old is not None and old.layout == "original" and old.randomize == "obstacles"
+    assert recorded_env("models/dr-full-v2").randomize == "mine" and recorded_env("models/dr-full-v2").randomize_vehicle
+    assert recorded_env(tmp_path) is None
+    assert legacy_env("complex") == EnvConfig(layout="complex")
