@@ -87,3 +87,5 @@ def test_eval_and_render_from_the_wheel_outside_the_checkout(installed):
     assert (elsewhere / "layout.png").stat().st_size > 5000
     r = _run([str(py), "-m", "learner", "--help"], cwd=elsewhere)
     assert "learner/configs/paper.yaml" in r.stdout
+    r = _run([str(py), "-m", "deploy.sitl", "--help"], cwd=elsewhere)
+    assert "--layout" in r.stdout
