@@ -16,7 +16,7 @@ Zenoh thread before a payload is held or queued (`check_header`), and the CRC is
 before msgpack parses a byte. CRC32C detects every single-bit error and every burst of up to
 32 bits (the soak's damage was 24 overwritten bytes at the start: that breaks the magic).
 Hardware CRC32C (SSE4.2 / ARMv8) via the ``crc32c`` package; its cost per sample is in
-docs/distributed.md (scripts/bench_checksum.py).
+docs/distributed.md (experiments.bench_checksum).
 """
 from __future__ import annotations
 
