@@ -1,5 +1,5 @@
-"""Names shared by the Table III scripts (run_table3.py runs it, table3.py tabulates it,
-plot_table3.py draws it): the methods, the worlds and their complex counterparts, and how the
+"""Names shared by the Table III experiments (``run_table3`` runs it, ``table3`` tabulates it,
+``plot_table3`` draws it): the methods, the worlds and their complex counterparts, and how the
 files in docs/results/table3/ are named. One place, so the three cannot drift apart.
 
 Files, for a run NAME = METHOD-WORLD-sSEED (e.g. ``icm-original-s0``):

@@ -1,6 +1,6 @@
 """Table III tooling on synthetic result files: experiments.table3 computes means and spreads over
-seeds from the eval JSONs alone and rewrites only the README's marker block; run_table3.py plans
-the protocol and skips what exists; train_sac.py says clearly when SB3 is missing; the figure
+seeds from the eval JSONs alone and rewrites only the README's marker block; run_table3 plans
+the protocol and skips what exists; train_sac says clearly when SB3 is missing; the figure
 scripts draw from metrics files. All fast: no training, no evaluation."""
 import json
 import sys
