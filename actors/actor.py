@@ -39,6 +39,7 @@ class ActorOptions:
     # waiting for the next (0: no limit), and how long it waits at most
     steps_per_version: int = 6144   # this actor's share of the fleet's budget
     pace_patience_s: float = 30.0
+    weights_query_after_s: float = 2.0  # a pacing wait this long queries the latest weights (a message may be dropped)
     # what this actor's command line said of the env (EnvConfig fields; empty: nothing). The env
     # itself comes from the learner with the weights; flags that contradict it are refused.
     env_flags: dict[str, Any] = field(default_factory=dict)
@@ -69,6 +70,7 @@ class Actor:
         self.bad_weights = 0
         self.bad_weights_by_reason: dict[str, int] = {}
         self.weights_superseded = 0  # newer weights arrived before the last were read
+        self.weights_queried = 0     # weights fetched by a query during a long pacing wait
         self._weights_log = LineBudget(per_window=3)  # a flood of bad weights writes 3 lines a minute
         self.weights_arrived = threading.Event()  # wakes a pacing wait
 
@@ -187,6 +189,8 @@ class Actor:
         o = self.opts
         pacer = VersionPacer(o.steps_per_version, o.pace_patience_s)
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
+        from minesar.wire.messages import MAX_MESSAGE_BYTES
+        zc.rx_max_message_bytes = MAX_MESSAGE_BYTES["weights"] + 2**20  # nothing larger is reassembled
         session = open_session(zc)
         opened = time.monotonic()
         try:
@@ -218,6 +222,7 @@ class Actor:
             log.info("%s: started at policy version %d, stage %d", o.actor_id, self.version, col.stage)
             last_status = time.monotonic()
             t0, steps0 = time.monotonic(), col.env_steps
+            last_query = 0.0
             while not self.stop.is_set():
                 self._adopt()
                 col = self.col  # rebuilt if the learner's env changed
@@ -227,6 +232,17 @@ class Actor:
                 if pacer.should_wait((self.version, col.stage), col.env_steps):
                     self.weights_arrived.wait(0.05)  # this version's budget is spent
                     self.weights_arrived.clear()
+                    # weights are published DROP where a subscriber's queue is full: ask for the
+                    # latest when waiting this long, rather than until patience runs out
+                    if pacer.waiting_since is not None and time.monotonic() - max(
+                            pacer.waiting_since, last_query) > o.weights_query_after_s:
+                        last_query = time.monotonic()
+                        data = get_latest(session, weights_key(o.run_id), timeout=1.0)
+                        if data is not None:
+                            with self._lock:
+                                if self._pending is None:
+                                    self._pending = data
+                            self.weights_queried += 1
                     continue
                 segs, stats = col.collect(o.horizon)
                 attach_episodes(segs, stats)
@@ -241,6 +257,7 @@ class Actor:
                                                  episodes=len(stats), sps=sps, policy_version=self.version,
                                                  extra={"bad_weights": self.bad_weights,
                                                         "weights_superseded": self.weights_superseded,
+                                                        "weights_queried": self.weights_queried,
                                                         "samples_published": self.samples_published,
                                                         "pace_waits": pacer.waits,
                                                         "pace_timeouts": pacer.timeouts,

@@ -274,8 +274,10 @@ class LearnerService:
         with self._lock:
             self.status[st.actor_id] = {"env_steps": st.env_steps, "sps": st.sps, "policy_version": st.policy_version,
                                         "bad_weights": int(st.extra.get("bad_weights", 0)),
-                                        "randomize_layout": bool(st.extra.get("randomize_layout", 0)),
-                                        "randomize_vehicle": bool(st.extra.get("randomize_vehicle", 0)),
+                                        # the env the actor steps (the learner's, sent with the weights)
+                                        **{f"randomize_{r}": bool(st.extra.get(f"randomize_{r}", 0))
+                                           for r in ("layout", "obstacles", "mine", "vehicle")},
+                                        "pace_timeouts": int(st.extra.get("pace_timeouts", 0)),
                                         "samples_published": int(st.extra.get("samples_published", 0)),
                                         "pace_waits": int(st.extra.get("pace_waits", 0)),
                                         "pace_waited_s": float(st.extra.get("pace_waited_s", 0.0))}

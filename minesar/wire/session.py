@@ -63,6 +63,10 @@ class ZenohConfig:
     # BLOCK is how MineSAR holds an actor while the learner catches up, so allow a minute; a
     # dead peer is still noticed by the lease (10 s) and by TCP.
     block_close_after_ms: int | None = 60_000   # zenoh ".../congestion_control/block/wait_before_close"
+    # The largest message zenoh reassembles from fragments (its default, 1 GiB, is memory a peer
+    # can make a receiver allocate per message before any MineSAR check runs). None: zenoh's.
+    rx_max_message_bytes: int | None = None     # zenoh "transport/link/rx/max_message_size"
+    max_sessions: int | None = None             # zenoh "transport/unicast/max_sessions" (default 1000)
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def settings(self) -> dict[str, Any]:
@@ -115,6 +119,14 @@ class ZenohConfig:
             if self.block_close_after_ms <= 0:
                 raise ValueError(f"block_close_after_ms: must be > 0, got {self.block_close_after_ms}")
             s["transport/link/tx/queue/congestion_control/block/wait_before_close"] = int(self.block_close_after_ms) * 1000
+        if self.rx_max_message_bytes is not None:
+            if self.rx_max_message_bytes <= 0:
+                raise ValueError(f"rx_max_message_bytes: must be > 0, got {self.rx_max_message_bytes}")
+            s["transport/link/rx/max_message_size"] = int(self.rx_max_message_bytes)
+        if self.max_sessions is not None:
+            if self.max_sessions <= 0:
+                raise ValueError(f"max_sessions: must be > 0, got {self.max_sessions}")
+            s["transport/unicast/max_sessions"] = int(self.max_sessions)
         if self.shared_memory is not None:
             s["transport/shared_memory/enabled"] = bool(self.shared_memory)
         s.update(self.overrides)
@@ -159,14 +171,21 @@ def spawn_context() -> multiprocessing.context.SpawnContext:
 
 
 def declare_publisher(session: zenoh.Session, key: str, reliable: bool = True, *,
-                      express: bool = False, priority: zenoh.Priority | None = None) -> zenoh.Publisher:
+                      express: bool = False, priority: zenoh.Priority | None = None,
+                      latest_only: bool = False) -> zenoh.Publisher:
     """A publisher with explicit QoS.
 
-    ``reliable=True`` (trajectories, weights): ``CongestionControl.BLOCK`` and
+    ``reliable=True`` (trajectories): ``CongestionControl.BLOCK`` and
     ``Reliability.RELIABLE`` (zenoh-python's DEFAULT is DROP, which loses large
     fragmented messages under load). ``reliable=False`` (stats): DROP + BEST_EFFORT.
+    ``latest_only=True`` (weights: each message replaces the last, to many subscribers):
+    RELIABLE but DROP where one subscriber's queue is full, so a subscriber that stops reading
+    (a frozen host) cannot hold the put, and with it every other subscriber and the caller,
+    for ``block_close_after_ms``; what it missed, the next message or a query gives it.
     """
-    if reliable:
+    if latest_only:
+        cc, rel = zenoh.CongestionControl.DROP, zenoh.Reliability.RELIABLE
+    elif reliable:
         cc, rel = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
     else:
         cc, rel = zenoh.CongestionControl.DROP, zenoh.Reliability.BEST_EFFORT
