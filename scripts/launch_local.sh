@@ -4,7 +4,7 @@
 #   scripts/launch_local.sh [--actors N] [--envs-per-actor K] [--config FILE] [--seed S]
 #                           [--layout L] [--randomize-obstacles|--randomize-layout|--randomize-mine|--no-randomize]
 #                           [--randomize-vehicle] [--run-id NAME] [--listen ENDPOINT] [--resume]
-#                           [--max-steps N] [--max-minutes M] [--eval-every-steps N]
+#                           [--max-steps N] [--max-minutes M] [--eval-every-steps N] [--no-curiosity]
 #                           [--auth DICT_FILE --actor-auth CRED_FILE] [--tls TLS.yaml]
 #
 # With no options it trains the MineSAR recipe (configs/recipe.yaml: the original geometry with
@@ -23,7 +23,7 @@ CONFIG="$ROOT/configs/recipe.yaml"
 LEARNER_ENV=()   # env overrides for the learner; the actors get the env from it
 SEED=()
 MAX_MINUTES=()
-EVAL_EVERY=()
+LEARNER_OPTS=()   # other learner options (--eval-every-steps, --no-curiosity)
 RUN_ID=local
 LISTEN=tcp/127.0.0.1:7447
 RESUME=()
@@ -42,7 +42,8 @@ while [ $# -gt 0 ]; do
             LEARNER_ENV+=("$1"); shift ;;
         --seed) SEED=(--seed "$2"); shift 2 ;;
         --max-minutes) MAX_MINUTES=(--max-minutes "$2"); shift 2 ;;
-        --eval-every-steps) EVAL_EVERY=(--eval-every-steps "$2"); shift 2 ;;
+        --eval-every-steps) LEARNER_OPTS+=(--eval-every-steps "$2"); shift 2 ;;
+        --no-curiosity) LEARNER_OPTS+=(--no-curiosity); shift ;;
         --run-id) RUN_ID="$2"; shift 2 ;;
         --listen) LISTEN="$2"; shift 2 ;;
         --resume) RESUME=(--resume); shift ;;
@@ -62,7 +63,7 @@ CONNECT="${LISTEN/0.0.0.0/127.0.0.1}"
 CONNECT="${CONNECT/\[::\]/127.0.0.1}"
 
 "$PY" -m learner --config "$CONFIG" --run-id "$RUN_ID" --listen "$LISTEN" "${RESUME[@]}" "${MAX_STEPS[@]}" \
-    "${SEED[@]}" "${LEARNER_ENV[@]}" "${MAX_MINUTES[@]}" "${EVAL_EVERY[@]}" "${AUTH[@]}" "${TLS[@]}" &
+    "${SEED[@]}" "${LEARNER_ENV[@]}" "${MAX_MINUTES[@]}" "${LEARNER_OPTS[@]}" "${AUTH[@]}" "${TLS[@]}" &
 LEARNER=$!
 sleep 2
 if ! kill -0 "$LEARNER" 2>/dev/null; then

@@ -379,3 +379,20 @@ def test_poisoned_weights_from_queryable_and_publisher_are_dropped(tmp_path):
     text = (tmp_path / "actor.log").read_text()
     assert "dropped a weights message (shape" in text and "(missing_tensor" in text
     assert "died" not in text and "Traceback" not in text
+
+
+def test_actors_take_the_env_from_the_learner_and_contradicting_flags_are_refused(system):
+    """The env travels with the run: an actor with no env flag steps the learner's env (here
+    obstacles randomised, as the learner's flag says); one whose flag contradicts it exits 2
+    with the difference named, and its supervisor does not restart it."""
+    system.start_learner("--randomize-obstacles")
+    system.start_actors(1, "ok")
+    system.wait(lambda m: m[-1]["env_steps"] > 0 and m[-1].get("randomize_obstacles"), what="training")
+    system.wait(lambda m: any(s.get("randomize_obstacles") and not s.get("randomize_mine")
+                              for s in (m[-1].get("actor_status") or {}).values()),
+                what="the actor's status to report the learner's env")
+    refused = system.start_actors(1, "bad", "--no-randomize", log="bad.log")
+    assert refused.wait(timeout=90) == 2
+    log = (system.tmp / "bad.log").read_text()
+    assert "contradict the learner's run" in log and "randomize='none'" in log and "'obstacles'" in log
+    assert "restart 1" not in log

@@ -1,0 +1,62 @@
+"""The recipe's seed sweep and ablations, as data (`experiments.recipe_seeds` runs it).
+
+Every run is the main job (``scripts/launch_local.sh``: the learner service and its actors
+over Zenoh) on ``learner/configs/recipe.yaml`` with one variant's overrides applied, for a
+budget of ``max_steps`` env steps, then 1000 deterministic episodes each on ``original`` and
+``complex`` (``python -m minesar.eval --seed 0``). A variant names what it changes from the
+recipe, so the ablation table reads "the recipe without X".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    label: str                       # the table's row name
+    overrides: dict[str, Any]        # dotted config keys -> values, applied over recipe.yaml
+    seeds: tuple[int, ...]
+    launch_args: tuple[str, ...] = field(default=())  # extra scripts/launch_local.sh options
+
+
+VARIANTS: tuple[Variant, ...] = (
+    Variant("recipe", "PPO2-ICM, MineSAR recipe", {}, tuple(range(10))),
+    Variant("no-icm", "PPO2 without ICM, same recipe",
+            {"agents.uav.curiosity_enabled": False, "agents.ugv.curiosity_enabled": False}, (0, 1, 2)),
+    # ablations: the recipe with one change taken back
+    Variant("paper-gate", "recipe, Algorithm 1's gate of 50 windows", {"stage.count": 50}, tuple(range(5))),
+    Variant("paper-ranges", "recipe, the first jitter ranges", {"env.ranges": {}}, tuple(range(5))),
+    Variant("paper-schedule", "recipe, schedules over the paper's 1e7 steps",
+            {"max_steps": 10_000_000}, tuple(range(5))),
+)
+
+EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")
+EVAL_EPISODES = 1000
+GOAL = {"original": 0.95, "complex": 0.85}   # issue "Every seed learns": per seed
+GOOD_EVAL = 0.95                            # a periodic evaluation on original at or above this is "solved"
+
+
+def run_id(variant: str, seed: int) -> str:
+    return f"{variant}-s{seed}"
+
+
+def by_name(name: str) -> Variant:
+    for v in VARIANTS:
+        if v.name == name:
+            return v
+    raise KeyError(f"no variant {name!r}; known: {[v.name for v in VARIANTS]}")
+
+
+def apply_overrides(config: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``config`` (a loaded YAML mapping) with dotted-key overrides set; parents are created."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in config.items()}
+    for dotted, value in overrides.items():
+        node = out
+        *parents, leaf = dotted.split(".")
+        for p in parents:
+            node[p] = dict(node.get(p) or {})
+            node = node[p]
+        node[leaf] = value
+    return out

@@ -1,0 +1,58 @@
+"""The recipe sweep's summaries and tables come from the runs' own rows and JSONs."""
+from __future__ import annotations
+
+import json
+
+from experiments import recipe_seeds, recipe_table
+from experiments.recipe_plan import VARIANTS, apply_overrides, by_name
+
+
+def rows():
+    return [
+        {"env_steps": 4096, "wall_s": 2.0, "stage": 1},
+        {"env_steps": 900_000, "wall_s": 300.0, "stage": 2},
+        {"env_steps": 1_000_000, "wall_s": 340.0, "stage": 2, "eval/success_rate": 0.62, "eval/env_steps": 950_000,
+         "eval/wall_s": 320.0, "eval/version": 230, "eval/uav_arrival_rate": 0.9},
+        {"env_steps": 1_200_000, "wall_s": 420.0, "stage": 2, "eval/success_rate": 0.97, "eval/env_steps": 1_150_000,
+         "eval/wall_s": 400.0, "eval/version": 280, "eval/uav_arrival_rate": 1.0, "eval/policies": "runs/x/evals/v000280"},
+        {"env_steps": 3_000_000, "wall_s": 1100.0, "stage": 2, "eval/success_rate": 0.99, "eval/env_steps": 2_950_000,
+         "eval/wall_s": 1080.0, "eval/version": 700, "eval/uav_arrival_rate": 1.0},
+    ]
+
+
+def test_the_run_summary_finds_promotion_and_the_first_good_evaluation():
+    s = recipe_seeds.summarize_run(rows())
+    assert s["stage2_at_env_steps"] == 900_000
+    assert s["first_good_eval"]["env_steps"] == 1_150_000 and s["first_good_eval"]["wall_s"] == 400.0
+    assert [e["success_rate"] for e in s["evals"]] == [0.62, 0.97, 0.99] and s["env_steps"] == 3_000_000
+    never = recipe_seeds.summarize_run([r for r in rows() if r.get("eval/success_rate", 0) < 0.9])
+    assert never["first_good_eval"] is None
+
+
+def test_overrides_set_dotted_keys_without_touching_the_recipe():
+    base = {"stage": {"count": 20, "window": 10000}, "env": {"randomize": "obstacles", "ranges": {"pillars": [3, 8]}}}
+    out = apply_overrides(base, by_name("paper-gate").overrides)
+    assert out["stage"] == {"count": 50, "window": 10000} and base["stage"]["count"] == 20
+    assert apply_overrides(base, by_name("paper-ranges").overrides)["env"]["ranges"] == {}
+    assert len(by_name("recipe").seeds) == 10 and len(by_name("no-icm").seeds) >= 3
+    assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name.startswith("paper-"))
+
+
+def result(seed, original, complex_, good_wall=400.0, load=1.5, variant="recipe"):
+    s = recipe_seeds.summarize_run(rows())
+    s["first_good_eval"]["wall_s"] = good_wall
+    return {"variant": variant, "label": by_name(variant).label, "seed": seed, **s,
+            "final": {"original": {"success_rate": original}, "complex": {"success_rate": complex_}},
+            "machine": {"load_median": load, "cores": 2}}
+
+
+def test_tables_count_seeds_that_meet_both_goals_and_keep_loaded_runs_out_of_the_time_median(tmp_path):
+    for r in (result(0, 1.0, 0.9, 300.0), result(1, 0.99, 0.80, 500.0), result(2, 0.96, 0.86, 9999.0, load=4.0)):
+        (tmp_path / f"recipe-s{r['seed']}.json").write_text(json.dumps(r))
+    got = recipe_table.load(tmp_path)
+    s = recipe_table.variant_summary(got, "recipe")
+    assert s["solved"] == 2 and s["n"] == 3            # seed 1 misses complex's 85 %
+    assert s["median_min_to_95"] == 400.0 / 60          # (300 + 500) / 2 s: the loaded run is left out
+    text = recipe_table.render(got)
+    assert "| 1 | 1.15 M | 8.3 min | 0.90 M | 3.00 M | 99.0% | 80.0% | no |" in text
+    assert "(loaded)" in text and "| PPO2-ICM, MineSAR recipe | 3 | 2 of 3 |" in text
