@@ -27,12 +27,15 @@ KEY = bytes(range(1, 33))
 
 
 def fly(policy: Path, episodes: int, stage: int = 2, layout: str = "original", seed: int = 0, key: bytes | None = None,
-        tlog: Path | None = None, during=None) -> tuple[dict, dict, MineSITL]:
+        tlog: Path | None = None, during=None, setup=None) -> tuple[dict, dict, MineSITL]:
+    """``setup(sitl, bridge)`` runs before either starts (the tick-by-tick test's recorders)."""
     pu, pg = free_udp_ports(2)
     sitl = MineSITL(layout, seed, f"udpout:127.0.0.1:{pu}", f"udpout:127.0.0.1:{pg}", speed=0, lockstep=True,
                     signing_key=key, episodes=episodes, stage=stage, quiet=True)
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{pu}", f"udpin:127.0.0.1:{pg}" if stage == 2 else None, key,
                           episodes=episodes, tlog=tlog, connect_timeout_s=10, log=lambda s: None)
+    if setup:
+        setup(sitl, bridge)
     out: dict = {}
     th = threading.Thread(target=lambda: out.update(sitl.run()), daemon=True)
     th.start()
@@ -65,6 +68,59 @@ def test_flight_matches_the_simulator(exported_policy) -> None:
     assert summary["latency_telemetry_to_setpoint"]["uav"]["n"] > 100
     assert sitl["refused"] == {"uav": {}, "ugv": {}}
     assert sitl["lockstep_timeouts"] == 0
+
+
+def test_bridge_observations_and_actions_equal_the_envs_tick_by_tick(exported_policy) -> None:
+    """Every tick of a running episode: the observation the bridge builds from telemetry equals the
+    env's own (ranges to the half centimetre the wire rounds to, the rest as float32 carries it).
+    That includes the previous action: the env's is what it applied (decoded from the setpoint),
+    the bridge's what it sent, so the two sides also agree on every action."""
+    from minesar.sim.spec import UAV_OBS_SLICES, UGV_OBS_SLICES
+    env_obs: dict[str, dict[int, np.ndarray]] = {"uav": {}, "ugv": {}}
+    bridge_obs: dict[str, dict[int, np.ndarray]] = {"uav": {}, "ugv": {}}
+
+    def setup(sitl: MineSITL, bridge: FlightBridge) -> None:
+        for agent in ("uav", "ugv"):
+            tel = sitl.telemetry[agent]
+
+            def frames(env, t_ms, _agent=agent, _frames=tel.frames):
+                if sitl.state == "running" and _agent in env.agents:
+                    env_obs[_agent][t_ms] = np.array(env._observe(_agent))
+                return _frames(env, t_ms)
+            tel.frames = frames
+        tick = {"uav": None, "ugv": None}
+        for agent, send in (("uav", bridge._send_uav), ("ugv", bridge._send_ugv)):
+            def wrapped(t, t_recv, _agent=agent, _send=send):
+                tick[_agent] = t
+                _send(t, t_recv)
+            setattr(bridge, f"_send_{agent}", wrapped)
+            pol = bridge.policies[agent]
+
+            def act(obs, _agent=agent, _act=pol.act):
+                if bridge.running:
+                    bridge_obs[_agent][tick[_agent]] = np.array(obs)
+                return _act(obs)
+            pol.act = act
+
+    _, sitl_out, sitl = fly(exported_policy, episodes=1, setup=setup)
+    L = sitl.env.layout
+    for agent, slices, ranges in (("uav", UAV_OBS_SLICES, {"forward_ranges": L.uav_forward_range,
+                                                           "down_ranges": L.uav_down_range}),
+                                  ("ugv", UGV_OBS_SLICES, {"ranges": L.ugv_lidar_range})):
+        ticks = sorted(set(env_obs[agent]) & set(bridge_obs[agent]))
+        assert len(ticks) >= 50 and len(ticks) >= 0.9 * len(env_obs[agent]), (agent, len(ticks), len(env_obs[agent]))
+        for t in ticks:
+            want, got = env_obs[agent][t], bridge_obs[agent][t]
+            for name, s in slices.items():
+                if name in ranges:
+                    assert np.max(np.abs(got[s] - want[s])) <= 0.005 / ranges[name] + 1e-6, (agent, t, name)
+                elif agent == "ugv" and name != "prev_action":
+                    assert np.allclose(got[s], want[s], rtol=0, atol=2e-5), (agent, t, name, got[s], want[s])
+                elif agent == "uav" and name == "prev_action":  # the env's: the setpoint decoded, to an ulp
+                    assert np.allclose(got[s], want[s], rtol=0, atol=1e-6), (agent, t, name, got[s], want[s])
+                else:
+                    assert np.array_equal(got[s], want[s]), (agent, t, name, got[s], want[s])
+    assert sitl_out["episodes"] == 1
 
 
 def test_stage1_uav_only(exported_policy) -> None:
