@@ -121,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.print:
         print(text)
     else:
+        Path(args.results).mkdir(parents=True, exist_ok=True)
         (Path(args.results) / "README.md").write_text(text)
         print(f"wrote {Path(args.results) / 'README.md'}")
     return 0
