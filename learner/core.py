@@ -17,7 +17,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 import torch
@@ -256,6 +256,23 @@ class LearnerCore:
         self.tb.write(m, self.env_steps)  # a view of the same line; metrics.jsonl is the record
         self.save_checkpoint()
         self.memtrace.tick(self.counters["updates"])
+        return m
+
+    def after_ingest(self, stage_before: int, publish: Callable[[], None], progress: Any,
+                     extra: Callable[[], Mapping[str, Any]] | None = None,
+                     alive: Callable[[], int] | None = None) -> dict[str, Any] | None:
+        """The second half of every transport's loop, once received data is in: a stage switch
+        is published at once (actors' data of the old stage is dropped, so they must hear it
+        now); full buffers are an update, whose weights are published and whose line is shown.
+        Returns the update's metrics line, or None when no update ran."""
+        if self.stage != stage_before:
+            publish()
+            progress.note(f"stage {self.stage} begins at env step {self.env_steps}")
+        if not self.ready():
+            return None
+        m = self.update(extra=extra() if extra is not None else None)
+        publish()
+        progress.update(m, alive=alive() if alive is not None else None)
         return m
 
     def close(self) -> None:

@@ -128,14 +128,10 @@ class LocalTrainer:
                 core.add_episodes(stats)
                 for s in segs:
                     core.add_segment(s, actor_id=f"worker-{wid}")
-                if core.stage != stage_seen:
-                    # Algorithm 1 switched: workers must hear it now (their stage-1 data is dropped)
-                    self._broadcast()
-                    self.progress.note(f"stage {core.stage} begins at env step {core.env_steps}")
-                if core.ready():
-                    last = core.update()
-                    self._broadcast()
-                    self.progress.update(last, alive=sum(p.is_alive() for p in self.procs))
+                m = core.after_ingest(stage_seen, self._broadcast, self.progress,
+                                      alive=lambda: sum(p.is_alive() for p in self.procs))
+                if m is not None:
+                    last = m
                     if until is not None and until(last):
                         break
         finally:

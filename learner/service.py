@@ -400,15 +400,8 @@ class LearnerService:
                         continue
                 stage_seen = self.core.stage
                 self._handle(key, data)
-                if self.core.stage != stage_seen:
-                    self._publish_weights()  # actors must switch now: their stage-1 data is dropped
-                    self.progress.note(f"stage {self.core.stage} begins at env step {self.core.env_steps}")
-                if self.core.ready():
-                    m = self.core.update(extra=self._extra_metrics())
-                    self._publish_weights()
-                    with self._lock:
-                        alive = len(self.alive)
-                    self.progress.update(m, alive=alive)
+                self.core.after_ingest(stage_seen, self._publish_weights, self.progress, extra=self._extra_metrics,
+                                       alive=self._alive_count)
         finally:
             self._stop.set()  # the subscriber callbacks stop queueing
             self.core.close()
@@ -451,6 +444,10 @@ class LearnerService:
                      "(%d stale, %d of another stage dropped)", n, samples,
                      self.core.ingest["dropped_stale"] - before["dropped_stale"],
                      self.core.ingest["dropped_stage"] - before["dropped_stage"])
+
+    def _alive_count(self) -> int:
+        with self._lock:
+            return len(self.alive)
 
     def _take_put_max(self) -> float:
         v, self.weights_put_max_s = self.weights_put_max_s, 0.0
