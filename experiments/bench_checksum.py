@@ -5,7 +5,7 @@ message of the paper's networks, with the checksum and with `minesar.wire.frame.
 replaced by a constant (the same code path otherwise), interleaved in rounds in one run. Prints
 microseconds per sample (segments) and per message (weights), and the ratio with / without.
 
-    .venv/bin/python -m experiments.bench_checksum --out docs/results/bench_checksum.txt
+    .venv/bin/python -m experiments.bench_checksum --out docs/results/bench/bench_checksum.txt
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
             # without: seal writes 0 and open_frame expects 0 (the same code path, no CRC computed)
             frame.checksum = real if mode == "on" else (lambda h, b: 0)
             res[f"seg_{mode}"].append(_time(seg_trip, args.reps) / (len(segs) * T) * 1e6)
-            res[f"w_{mode}"].append(_time(w_trip, max(5, args.reps // 40)) * 1e6)
+            res[f"w_{mode}"].append(_time(w_trip, max(10, args.reps // 10)) * 1e6)
         frame.checksum = real
     crc_seg = _time(lambda: [real(b"x" * 12, bytes(n)) for n in sbytes], 2000) / (len(segs) * T) * 1e6
     med = {k: statistics.median(v) for k, v in res.items()}
