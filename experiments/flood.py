@@ -200,11 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--windows", type=int, default=2, help="pairs of windows without / with flood (default 2)")
     p.add_argument("--label", default="", help="name of this run in the JSON (e.g. before, after)")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    p.add_argument("--note", default="", help="what the tree under test is, when it is not a git checkout")
     args = p.parse_args(argv)
     if args.ids < 1 or args.per_id < 1 or args.payload_mib <= 0:
         p.error("--ids, --per-id and --payload-mib must be positive")
     ctx = mp.get_context("spawn")
-    result: dict = {"label": args.label, **_tree(), "ids": args.ids, "per_id": args.per_id,
+    result: dict = {"label": args.label, **_tree(), "note": args.note, "ids": args.ids, "per_id": args.per_id,
                     "payload_mib": args.payload_mib, "payload": args.payload}
     with tempfile.TemporaryDirectory(prefix="flood-") as tmp:
         run_dir = Path(tmp) / "run"

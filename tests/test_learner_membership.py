@@ -9,6 +9,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 import torch
 import zenoh
 
@@ -198,3 +199,81 @@ def test_ingest_queue_holds_one_update_of_segments(tmp_path):
     assert LearnerService.auto_queue_size(base) == (4096 + 4096) // 64
     svc = service(tmp_path)      # buffer_size 10,000 per agent, horizon 64
     assert svc.q.maxsize == 20_000 // 64
+
+
+# ---------------------------------------------------------------- bounds (issue 18)
+def bounded_service(tmp_path, **bounds) -> LearnerService:
+    svc = service(tmp_path)
+    svc.opts = dataclasses.replace(svc.opts, **bounds)
+    return svc
+
+
+def test_held_bytes_are_bounded_overall_and_new_ones_dropped(tmp_path):
+    data = segment_bytes(service(tmp_path / "a"), "x0")
+    svc = bounded_service(tmp_path, held_max_bytes=3 * len(data) + 10)
+    for i in range(6):
+        traj(svc, f"x{i}", segment_bytes(svc, f"x{i}"))
+    assert svc._held_bytes <= svc.opts.held_max_bytes and sorted(svc._held) == ["x0", "x1", "x2"]
+    assert svc.drops.snapshot()["by_reason"] == {"held_bytes": 3}
+    join(svc, "x1")                      # admitted: still counted until the learner reads them
+    assert svc._held_bytes == 3 * len(data)
+    while svc._admitted:                 # what the main loop does with them
+        key, d = svc._admitted.popleft()
+        svc._held_bytes -= len(d)
+        svc._handle(key, d)
+    assert svc._held_bytes == 2 * len(data) and svc.core.per_actor["x1"] == T
+
+
+def test_held_ids_are_bounded(tmp_path):
+    svc = bounded_service(tmp_path, held_max_actors=2)
+    for i in range(5):
+        traj(svc, f"y{i}", segment_bytes(svc, f"y{i}"))
+    assert sorted(svc._held) == ["y0", "y1"]
+    assert svc.drops.snapshot()["by_reason"] == {"held_ids": 3}
+
+
+def test_a_bad_frame_is_dropped_before_it_is_held(tmp_path):
+    svc = service(tmp_path)
+    good = segment_bytes(svc, "z0")
+    traj(svc, "z0", b"\x00" * 24 + good[24:])   # the soak's damage
+    traj(svc, "z0", good[16:])                  # a schema-1 message
+    big = b"MSAR" + bytes(16 * 2**20)           # beyond the size cap
+    traj(svc, "z0", big)
+    assert not svc._held and svc._held_bytes == 0
+    assert svc.drops.snapshot()["by_reason"] == {"header": 1, "schema_version": 1, "too_large": 1}
+
+
+def test_members_and_status_table_are_bounded_and_departures_forgotten(tmp_path):
+    from minesar.wire import encode_status
+    from minesar.wire.topics import stats_key
+    svc = bounded_service(tmp_path, max_actors=3, status_max_actors=2, unknown_actor_grace_s=0.1)
+    for i in range(5):
+        join(svc, f"m{i}")
+    assert svc.alive == {"m0", "m1", "m2"}
+    leave(svc, "m4")                            # a token never counted: nothing to forget
+    for i in range(3):
+        leave(svc, f"m{i}")
+    assert len(svc._left_at) == 3
+    time.sleep(0.2)
+    svc._expire_held()
+    assert not svc._left_at
+    for i in range(4):
+        st = encode_status(RUN, f"m{i}", env_steps=1, episodes=0, sps=1.0, policy_version=0)
+        svc._on_stats(sample(stats_key(RUN, f"m{i}"), st))
+    assert sorted(svc.status) == ["m0", "m1"]
+    assert svc.drops.snapshot()["by_reason"] == {"too_many_actors": 2, "status_ids": 2}
+
+
+def test_ingest_queue_is_bounded_in_bytes(tmp_path):
+    import queue as _queue
+    from learner.ingest import ByteBoundedQueue
+    q = ByteBoundedQueue(maxsize=100, max_bytes=1000)
+    q.put(("k", b"x" * 2000))                   # one item always fits an empty queue
+    with pytest.raises(_queue.Full):
+        q.put(("k", b"x"), timeout=0.01)
+    assert q.get_nowait() == ("k", b"x" * 2000) and q.nbytes == 0
+    for _ in range(4):
+        q.put(("k", b"x" * 250), block=False)
+    with pytest.raises(_queue.Full):
+        q.put(("k", b"x"), block=False)
+    assert q.nbytes == 1000 and q.qsize() == 4
