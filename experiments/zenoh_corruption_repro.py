@@ -10,7 +10,8 @@ This script: ``--publishers`` processes put payloads of ``--size`` bytes (a sequ
 and a CRC32C of the rest in the first 16 bytes, random bytes after) at ``--rate`` messages/s
 each, BLOCK + RELIABLE, to one subscriber that copies each payload (``to_bytes``) in its
 callback and, at random, stalls in the callback for 0.5..``--max-stall`` s; every
-``--kill-every`` s one publisher is SIGKILLed and restarted. All on 127.0.0.1, scouting off,
+``--kill-every`` s one publisher is SIGKILLed and restarted (and with ``--restart-every`` the
+subscriber too). All on 127.0.0.1, scouting off,
 sessions in spawned processes. At the end it reports corrupt / total, how many of the
 corrupt ones differ only in the first 24 bytes, the zenoh version and the settings, and
 keeps the first few damaged payloads (``--keep DIR``).
@@ -64,8 +65,6 @@ def _publisher(port: int, pub: int, size: int, rate: float, seed: int) -> None:
 
 def _subscriber(port: int, size: int, max_stall: float, stall_p: float, keep: str | None, out,
                 seconds: float) -> None:
-    import zenoh
-
     from minesar.wire.session import ZenohConfig, open_session
     s = open_session(ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]))
     rng = random.Random(7)
@@ -95,9 +94,10 @@ def _subscriber(port: int, size: int, max_stall: float, stall_p: float, keep: st
             time.sleep(d)  # a learner in an update with a full ingest queue
 
     s.declare_subscriber("repro/data/*", on_data)
-    time.sleep(seconds)
-    st["zenoh"] = getattr(zenoh, "__version__", "?")
-    out.put(st)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:  # the counts so far, every second: a SIGKILLed subscriber keeps them
+        time.sleep(1.0)
+        out.put(("stats", os.getpid(), dict(st, examples=list(st["examples"]))))
     s.close()
 
 
@@ -110,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-stall", type=float, default=6.0, help="longest subscriber stall, s (default 6)")
     p.add_argument("--stall-p", type=float, default=0.002, help="chance of a stall per message (default 0.002)")
     p.add_argument("--kill-every", type=float, default=20.0, help="SIGKILL+restart one publisher every S s (0: never)")
+    p.add_argument("--restart-every", type=float, default=0.0,
+                   help="SIGKILL+restart the subscriber every S s, as the soak's learner restart (0: never)")
     p.add_argument("--keep", default=None, help="folder for the first damaged payloads")
     p.add_argument("--out", type=Path, default=None, help="write the result as JSON here")
     args = p.parse_args(argv)
@@ -120,9 +122,15 @@ def main(argv: list[str] | None = None) -> int:
     port = _free_port()
     seconds = args.minutes * 60
     out = ctx.Queue()
-    sub = ctx.Process(target=_subscriber, args=(port, args.size, args.max_stall, args.stall_p, args.keep, out, seconds + 5),
-                      daemon=True)
-    sub.start()
+    def start_sub():
+        p = ctx.Process(target=_subscriber, args=(port, args.size, args.max_stall, args.stall_p, args.keep, out,
+                                                  seconds + 5), daemon=True)
+        p.start()
+        return p
+
+    sub = start_sub()
+    sub_restarts = 0
+    next_restart = time.monotonic() + args.restart_every if args.restart_every else float("inf")
     time.sleep(3.0)
     pubs = {}
     seed = 0
@@ -147,16 +155,38 @@ def main(argv: list[str] | None = None) -> int:
             start(i)
             kills += 1
             next_kill += args.kill_every
+        if time.monotonic() >= next_restart:  # as the soak's learner restart: SIGKILL, then a new one
+            os.kill(sub.pid, signal.SIGKILL)
+            sub.join(5)
+            sub = start_sub()
+            sub_restarts += 1
+            next_restart += args.restart_every
         done = int(time.monotonic() - t0)
         if done % 60 == 0:
             print(f"{done // 60} / {args.minutes:g} min, {kills} kills", flush=True)
     for pr in pubs.values():
         pr.kill()
-    st = out.get(timeout=60)
+    time.sleep(2.0)
+    sub.kill()
     sub.join(10)
+    last: dict[int, dict] = {}
+    while True:
+        try:
+            _, pid, snap = out.get(timeout=2.0)
+        except Exception:  # queue.Empty: all read
+            break
+        last[pid] = snap
+    st = {"total": 0, "corrupt": 0, "corrupt_only_first_24": 0, "stalls": 0, "stalled_s": 0.0, "examples": []}
+    for snap in last.values():
+        for k in ("total", "corrupt", "corrupt_only_first_24", "stalls", "stalled_s"):
+            st[k] += snap[k]
+        st["examples"] += snap["examples"]
+    from importlib.metadata import version
+    st["zenoh"] = version("eclipse-zenoh")
+    st["subscriber_restarts"] = sub_restarts
     st.update({"minutes": args.minutes, "publishers": args.publishers, "size": args.size, "rate": args.rate,
                "max_stall_s": args.max_stall, "stall_p": args.stall_p, "kill_every_s": args.kill_every,
-               "kills": kills, "python": sys.version.split()[0]})
+               "restart_every_s": args.restart_every, "kills": kills, "python": sys.version.split()[0]})
     print(json.dumps(st, indent=1))
     print(f"\nzenoh {st['zenoh']}: {st['corrupt']} corrupt of {st['total']} payloads "
           f"({st['corrupt_only_first_24']} damaged in the first 24 bytes only); {st['stalls']} stalls "

@@ -263,10 +263,16 @@ class LearnerService:
             self.drops.record(e, sender=str(sample.key_expr).rsplit("/", 1)[-1])
             return
         with self._lock:
+            full = False
             if st.actor_id not in self.status and len(self.status) >= self.opts.status_max_actors:
-                full = True
-            else:
-                full = False
+                # full: a member's status pushes out one of an actor without a token, never the reverse
+                victim = None
+                if st.actor_id in self.alive:
+                    victim = next((a for a in self.status if a not in self.alive), None)
+                if victim is None:
+                    full = True
+                else:
+                    del self.status[victim]
         if full:
             self.drops.drop("status_ids", sender=st.actor_id,
                             detail=f"status table at its bound of {self.opts.status_max_actors} actors")

@@ -277,3 +277,20 @@ def test_ingest_queue_is_bounded_in_bytes(tmp_path):
     with pytest.raises(_queue.Full):
         q.put(("k", b"x"), block=False)
     assert q.nbytes == 1000 and q.qsize() == 4
+
+
+def test_a_members_status_pushes_out_a_strangers_when_the_table_is_full(tmp_path):
+    from minesar.wire import encode_status
+    from minesar.wire.topics import stats_key
+    svc = bounded_service(tmp_path, status_max_actors=2)
+
+    def status(actor):
+        svc._on_stats(sample(stats_key(RUN, actor), encode_status(RUN, actor, env_steps=1, episodes=0, sps=1.0,
+                                                                  policy_version=0)))
+    status("s0")
+    status("s1")
+    status("s2")                       # a stranger, table full: dropped
+    join(svc, "m0")
+    status("m0")                       # a member: replaces a stranger
+    assert sorted(svc.status) == ["m0", "s1"] or sorted(svc.status) == ["m0", "s0"]
+    assert svc.drops.snapshot()["by_reason"] == {"status_ids": 1}
