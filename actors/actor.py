@@ -127,7 +127,7 @@ class Actor:
         Raises `EnvConflict` when this actor's env flags contradict the learner's env."""
         from minesar.nn.policy import Policy
         from minesar.sim.env_config import EnvConfigError
-        from minesar.weights import policies_from_message
+        from minesar.wire.policy_state import policies_from_message
         from minesar.wire import WireError, decode_weights
         with self._lock:
             data, self._pending = self._pending, None

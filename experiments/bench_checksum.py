@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from experiments.report_out import emit_report
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire import decode_segment, decode_weights, encode_segment, encode_weights
 from minesar.wire import frame
@@ -39,7 +39,7 @@ def _weights_agents() -> dict:
     torch.set_num_threads(1)
     from learner.config import default_config
     from learner.ppo import AgentTrainer
-    from minesar.weights import to_wire
+    from minesar.wire.policy_state import to_wire
     cfg = default_config()
     return {a: to_wire(AgentTrainer(a, cfg.agents[a], cfg).policy_state(1)) for a in AGENTS}
 

@@ -78,7 +78,7 @@ def run_distributed(tmp: Path, cfg: str, actors: int, envs_per_actor: int, secon
 
 def wire_costs(horizon: int, n: int = 400) -> dict[str, float]:
     import msgpack
-    from minesar.rollout import Segment
+    from minesar.segment import Segment
     from minesar.wire import decode_segment, encode_segment
     from minesar.wire.session import ZenohConfig, declare_publisher, open_session, wait_matching
     rng = np.random.default_rng(0)

@@ -39,7 +39,7 @@ from learner.config import TrainerConfig, load_config
 from learner.ppo import AgentTrainer
 from minesar.collector import Collector
 from minesar.metrics import read_rows
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim import make_env
 from minesar.sim.spec import ACTION_SPECS, AGENTS
 

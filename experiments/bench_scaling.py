@@ -102,7 +102,7 @@ def _learner(endpoint: str, run_dir: str, updates: bool, seconds: float, warmup:
 
 def ingest_capacity(flooders: int, seconds: float, updates: bool) -> dict[str, float]:
     import numpy as np
-    from minesar.rollout import Segment
+    from minesar.segment import Segment
     from minesar.sim.spec import OBS_DIM
     from minesar.wire import encode_segment
     from minesar.wire.session import spawn_context

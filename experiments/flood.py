@@ -76,7 +76,7 @@ def _segment_bytes(actor: str, payload_mib: float, kind: str) -> bytes:
     if kind == "zeros":
         return bytes(int(payload_mib * MiB))
     import numpy as np
-    from minesar.rollout import Segment
+    from minesar.segment import Segment
     from minesar.sim.spec import ACTION_SPECS, OBS_DIM
     from minesar.wire import encode_segment
     d, a = OBS_DIM["uav"], ACTION_SPECS["uav"].dim

@@ -31,7 +31,7 @@ from learner.periodic_eval import PeriodicEvaluator
 from learner.tensorboard import TensorBoardLog
 from minesar.metrics import append_row
 from minesar.nn.policy import save_policy
-from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment
+from minesar.segment import SEGMENT_ARRAYS, EpisodeStat, Segment
 from minesar.sim.spec import AGENTS
 
 log = logging.getLogger("minesar.learner")

@@ -34,7 +34,7 @@ from minesar.nn.icm import ICM, successor_index
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents

@@ -39,7 +39,7 @@ from learner.config import TrainerConfig
 from learner.core import LearnerCore
 from learner.ingest import ByteBoundedQueue
 from learner.progress import ProgressPrinter
-from minesar.weights import to_wire
+from minesar.wire.policy_state import to_wire
 from minesar.wire.security import zenoh_config
 from minesar.wire import DropCounter, WireError, decode_segment, encode_weights, split_messages
 from minesar.wire.counters import LineBudget

@@ -11,7 +11,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from minesar.nn.policy import Policy
-from minesar.rollout import EpisodeStat, Segment
+from minesar.segment import EpisodeStat, Segment
 from minesar.sim.env_config import EnvConfig
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 

@@ -16,7 +16,7 @@ from minesar.sim.env_config import EnvConfig
 from minesar.sim.layout import load_layout
 from learner.config import default_config
 from learner.ppo import AgentTrainer
-from minesar.weights import to_wire
+from minesar.wire.policy_state import to_wire
 from minesar.wire import encode_weights
 from minesar.wire import messages as M
 

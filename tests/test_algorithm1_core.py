@@ -12,7 +12,7 @@ import torch
 from learner.config import default_config
 from learner.core import LearnerCore
 from minesar.nn.policy import Policy
-from minesar.rollout import EpisodeStat, Segment
+from minesar.segment import EpisodeStat, Segment
 from minesar.sim.spec import OBS_DIM
 
 torch.set_num_threads(1)

@@ -12,7 +12,7 @@ from learner.config import config_from_dict, config_to_dict, default_config
 from learner.ppo import AgentTrainer
 from learner.stage import StageController
 from minesar.nn.policy import Policy
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim.spec import AGENTS, OBS_DIM
 
 torch.set_num_threads(1)

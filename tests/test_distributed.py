@@ -180,7 +180,7 @@ sys.path.insert(0, {root!r})
 from minesar.wire.session import ZenohConfig, open_session, declare_publisher
 from minesar.wire import encode_segment
 from minesar.wire.topics import traj_key, alive_key
-from minesar.rollout import Segment
+from minesar.segment import Segment
 s = open_session(ZenohConfig(connect=[{ep!r}]))
 tok = s.liveliness().declare_token(alive_key("t", "evil"))
 time.sleep(1.5)
@@ -310,7 +310,7 @@ sys.path.insert(0, {root!r})
 import torch
 from learner.config import default_config
 from learner.ppo import AgentTrainer
-from minesar.weights import to_wire
+from minesar.wire.policy_state import to_wire
 from minesar.wire import encode_weights, decode_status
 from minesar.wire.session import ZenohConfig, open_session, declare_publisher
 cfg = default_config()

@@ -177,7 +177,7 @@ def _session(ep: str):
 def _segment(actor: str, t: int, run: str = RUN) -> bytes:
     import numpy as np
 
-    from minesar.rollout import Segment
+    from minesar.segment import Segment
     from minesar.sim.spec import ACTION_SPECS, OBS_DIM
     from minesar.wire import encode_segment
     d, a, z = OBS_DIM["uav"], ACTION_SPECS["uav"].dim, np.zeros

@@ -16,7 +16,7 @@ import zenoh
 from learner.config import default_config
 from learner.service import LearnerService, ServiceOptions
 from minesar.nn.policy import Policy
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim.spec import OBS_DIM
 from minesar.wire import encode_segment
 from minesar.wire.topics import alive_key, traj_key
@@ -156,7 +156,7 @@ def test_held_segments_are_bounded_per_actor(tmp_path):
 
 
 def test_stage2_does_not_keep_uav_returns_forever(tmp_path):
-    from minesar.rollout import EpisodeStat
+    from minesar.segment import EpisodeStat
     svc = service(tmp_path)
     core = svc.core
     core.stage_ctl._stage = 2  # as after a promotion

@@ -11,7 +11,7 @@ import torch
 from learner.config import default_config
 from learner.core import LearnerCore, check_device
 from learner.tensorboard import TensorBoardLog, available, scalars
-from minesar.rollout import EpisodeStat, Segment
+from minesar.segment import EpisodeStat, Segment
 from minesar.sim.spec import OBS_DIM
 
 torch.set_num_threads(1)

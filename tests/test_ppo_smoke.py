@@ -8,7 +8,7 @@ import torch
 from learner.config import default_config
 from learner.ppo import AgentTrainer
 from minesar.nn.policy import Policy
-from minesar.rollout import Segment
+from minesar.segment import Segment
 from minesar.sim.spec import OBS_DIM
 
 torch.set_num_threads(1)

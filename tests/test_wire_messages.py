@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from minesar.rollout import EpisodeStat, Segment
+from minesar.segment import EpisodeStat, Segment
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire import (
     REASONS,

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from minesar.rollout import EpisodeStat, Segment
+from minesar.segment import EpisodeStat, Segment
 from minesar.sim.spec import ACTION_SPECS, OBS_DIM
 from minesar.wire import (
     AgentWeights,

@@ -1,7 +1,8 @@
 """minesar.wire: msgpack message schemas + validation, Zenoh topic and session helpers.
 
 Imports numpy and msgpack only; Zenoh lives in `minesar.wire.session` (import it
-explicitly, in spawn-started processes). Never imports torch.
+explicitly, in spawn-started processes). Never imports torch. `minesar.wire.policy_state`
+turns policy states (`minesar.nn.Policy`'s) into the wire's `AgentWeights` and back.
 """
 from minesar.wire.arrays import ALLOWED_DTYPES, decode_array, encode_array
 from minesar.wire.counters import DropCounter

@@ -36,7 +36,7 @@ from typing import Any, Mapping
 import msgpack
 import numpy as np
 
-from minesar.rollout import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
+from minesar.segment import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
