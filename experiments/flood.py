@@ -72,7 +72,7 @@ def _learner(port: int, run_dir: str, seconds: float, out) -> None:
                       "env_steps": svc.core.env_steps, "updates": svc.core.counters["updates"]}))
 
 
-def _segment_bytes(actor: str, payload_mib: float, kind: str) -> bytes:
+def _segment_bytes(actor: str, payload_mib: float, kind: str, run: str = RUN) -> bytes:
     if kind == "zeros":
         return bytes(int(payload_mib * MiB))
     import numpy as np
@@ -87,14 +87,14 @@ def _segment_bytes(actor: str, payload_mib: float, kind: str) -> bytes:
     while True:  # the smallest segment of at least the target size
         seg = Segment("uav", z((t, d), np.float32), z((t, a), np.float32), z(t, np.float32), z(t, np.float32),
                       z(t, bool), z(t, bool), z((t, d), np.float32), policy_version=0, stage=1)
-        data = encode_segment(RUN, actor, seg)
+        data = encode_segment(run, actor, seg)
         if len(data) >= target:
             return data
         t += (target - len(data)) // per_step + 1
 
 
 def _flooder(port: int, ids: int, per_id: int, payload_mib: float, kind: str, spread_s: float,
-             rounds: int, go, out) -> None:
+             rounds: int, go, out, run: str = RUN) -> None:
     from minesar.wire.session import ZenohConfig, declare_publisher, open_session, wait_connected
     from minesar.wire.topics import traj_key
     s = open_session(ZenohConfig(connect=[f"tcp/127.0.0.1:{port}"]))
@@ -102,8 +102,8 @@ def _flooder(port: int, ids: int, per_id: int, payload_mib: float, kind: str, sp
         out.put(("flood", {"error": "no session"}))
         return
     names = [f"x{i}" for i in range(ids)]
-    payloads = [_segment_bytes(n, payload_mib, kind) for n in names]
-    pubs = [declare_publisher(s, traj_key(RUN, "uav", n)) for n in names]  # BLOCK + RELIABLE
+    payloads = [_segment_bytes(n, payload_mib, kind, run) for n in names]
+    pubs = [declare_publisher(s, traj_key(run, "uav", n)) for n in names]  # BLOCK + RELIABLE
     time.sleep(1.0)
     out.put(("ready", len(payloads[0])))
     total = ids * per_id
@@ -124,6 +124,28 @@ def _flooder(port: int, ids: int, per_id: int, payload_mib: float, kind: str, sp
         out.put(("flood", {"sent": sent, "bytes": nbytes, "seconds": round(time.monotonic() - t0, 2)}))
     time.sleep(1.0)
     s.close()
+
+
+def flood_once(port: int, run: str, ids: int = 600, per_id: int = 4, payload_mib: float = 1.0,
+               timeout_s: float = 300.0) -> dict:
+    """Put ``per_id`` payloads of ``payload_mib`` MiB under each of ``ids`` unknown actor ids at
+    the learner listening on ``port`` for run ``run``, from a spawned process; what was sent."""
+    ctx = mp.get_context("spawn")
+    go, out = ctx.Queue(), ctx.Queue()
+    p = ctx.Process(target=_flooder, args=(port, ids, per_id, payload_mib, "segment", 0.0, 1, go, out, run),
+                    daemon=True)
+    p.start()
+    try:
+        tag, v = out.get(timeout=timeout_s)
+        if tag != "ready":
+            return {"error": str(v)}
+        go.put(1)
+        tag, v = out.get(timeout=timeout_s)
+        return v
+    finally:
+        p.join(10)
+        if p.is_alive():
+            p.terminate()
 
 
 def _actor(port: int, envs: int) -> None:

@@ -11,11 +11,16 @@ Faults, on a schedule from the start:
   does not forward between peers); the actors must drop it, count it and go on;
 - at half time the learner is SIGTERMed (it writes its final checkpoint; launch_local.sh
   then stops its actors) and launch_local.sh --resume continues the run.
+- once, at --flood-at minutes (default 5; 0: never), a client floods the learner with
+  trajectory payloads under ids that never declared liveliness (`experiments.flood.flood_once`:
+  --flood-ids ids x --flood-per-id payloads of 1 MiB), which the learner must drop within its
+  bounds while training goes on.
 Actors' status (samples published, weights dropped) comes from the learner's metrics lines;
-RSS is sampled every 15 s with psutil.
+RSS is sampled every --rss-every s (10) with psutil, written to rss.csv and plotted (rss.png).
 
-Report: learner and actor RSS at start and end and the slope (MB/min, least squares, after
-a 60 s warm-up), samples the actors published vs the learner accounted for (accepted,
+Report: learner and actor RSS at start and end and the slope (MB/min, least squares) after
+--warmup minutes of each learner process (checked against --max-learner-slope and
+--max-actor-slope), samples the actors published vs the learner accounted for (accepted,
 dropped as stale or wrong-stage, buffered in the final checkpoint) and the rest, policy
 version and stage across the restart, actors rejoining after each kill, poisoned messages
 dropped and actor deaths that were not ours. Exit status 1 when a check fails.
@@ -120,9 +125,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="trainer config (default: launch_local.sh's)")
     ap.add_argument("--run-id", default=time.strftime("soak-%Y%m%d-%H%M%S"))
     ap.add_argument("--port", type=int, default=None)
+    ap.add_argument("--rss-every", type=float, default=10.0, help="seconds between RSS samples (default: %(default)s)")
+    ap.add_argument("--warmup", type=float, default=10.0,
+                    help="minutes of each learner process left out of the RSS slopes (default: %(default)s)")
+    ap.add_argument("--max-learner-slope", type=float, default=0.5,
+                    help="MB/min the learner may grow after warm-up (default: %(default)s)")
+    ap.add_argument("--max-actor-slope", type=float, default=0.2,
+                    help="MB/min an actor may grow after warm-up, mean per process (default: %(default)s)")
+    ap.add_argument("--flood-at", type=float, default=5.0, help="minute of the one flood (0: none; default: %(default)s)")
+    ap.add_argument("--flood-ids", type=int, default=600, help="unknown actor ids of the flood (default: %(default)s)")
+    ap.add_argument("--flood-per-id", type=int, default=4, help="1 MiB payloads per id (default: %(default)s)")
     args = ap.parse_args(argv)
-    if args.minutes <= 0 or args.kill_every <= 0 or args.poison_every <= 0:
-        print("error: --minutes, --kill-every and --poison-every must be > 0", file=sys.stderr)
+    if args.minutes <= 0 or args.kill_every <= 0 or args.poison_every <= 0 or args.rss_every <= 0:
+        print("error: --minutes, --kill-every, --poison-every and --rss-every must be > 0", file=sys.stderr)
+        return 2
+    if args.warmup < 0 or args.flood_at < 0 or args.flood_ids < 1 or args.flood_per_id < 1:
+        print("error: --warmup and --flood-at must be >= 0, --flood-ids and --flood-per-id >= 1", file=sys.stderr)
         return 2
     if args.port is None:
         with socket.socket() as sk:
@@ -148,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     restarted = False
     before_restart: dict | None = None
     kills = 0
+    flood_at = args.flood_at * 60 if args.flood_at > 0 else float("inf")
     try:
         while (el := time.monotonic() - t0) < total:
             if launcher.poll() is not None and not (restarted and el < restart_at + 5):
@@ -159,7 +178,15 @@ def main(argv: list[str] | None = None) -> int:
                 av = rss_mb(find(launcher, "actor"))
                 if av:
                     rss["actors"].append((el, sum(av) / len(av)))
-                next_rss += 15.0
+                next_rss += args.rss_every
+            if el >= flood_at:
+                flood_at = float("inf")
+                from experiments.flood import flood_once
+                print(f"[{el / 60:5.1f} min] flood: {args.flood_ids} unknown ids x {args.flood_per_id} x 1 MiB",
+                      flush=True)
+                sent = flood_once(args.port, args.run_id, args.flood_ids, args.flood_per_id)
+                events.append({"kind": "flood", "t": el, "sent": sent, "t_end": time.monotonic() - t0})
+                print(f"[{(time.monotonic() - t0) / 60:5.1f} min] flood sent: {sent}", flush=True)
             if el >= next_kill:
                 actors = find(launcher, "actor")
                 if actors:
@@ -197,6 +224,38 @@ def main(argv: list[str] | None = None) -> int:
     return report(args, run_dir, soak_dir, log, events, rss, before_restart)
 
 
+def write_rss(soak_dir: Path, rss: dict[str, list[tuple[float, float]]], events: list[dict]) -> None:
+    """rss.csv (every sample) and rss.png (learner and actor RSS over the soak, faults marked)."""
+    with (soak_dir / "rss.csv").open("w") as fh:
+        fh.write("process,t_s,rss_mb\n")
+        for name, pts in rss.items():
+            fh.writelines(f"{name},{t:.1f},{v:.2f}\n" for t, v in pts)
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover - matplotlib is in the dev extra
+        return
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for name, ax in (("learner1", a1), ("learner2", a1), ("actors", a2)):
+        pts = rss[name]
+        if pts:
+            ax.plot([t / 60 for t, _ in pts], [v for _, v in pts], lw=1,
+                    label={"learner1": "learner", "learner2": "learner (resumed)", "actors": "actor (mean)"}[name])
+    for e in events:
+        for ax in (a1, a2):
+            ax.axvline(e["t"] / 60, lw=0.6, alpha=0.5,
+                       color={"kill": "grey", "poison": "purple", "restart": "red", "flood": "orange"}[e["kind"]])
+    a1.set_ylabel("learner RSS (MB)")
+    a2.set_ylabel("actor RSS (MB)")
+    a2.set_xlabel("minutes (grey: actor SIGKILL, purple: poisoned weights, red: learner restart, orange: flood)")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(soak_dir / "rss.png", dpi=100)
+
+
 def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
            rss: dict[str, list[tuple[float, float]]], before: dict | None) -> int:
     lines = metrics(run_dir)
@@ -208,16 +267,25 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
         ok &= bool(cond)
         out.append(("ok   " if cond else "FAIL ") + text)
 
-    def rss_line(name: str, pts: list[tuple[float, float]]) -> None:
-        warm = [p for p in pts if p[0] >= (pts[0][0] + 60 if pts else 0)] or pts
-        if not warm:
-            out.append(f"     RSS {name}: no samples")
+    def rss_line(name: str, pts: list[tuple[float, float]], limit: float) -> None:
+        warm = [p for p in pts if p[0] >= pts[0][0] + args.warmup * 60] if pts else []
+        if len(warm) < 3:
+            out.append(f"     RSS {name}: {len(pts)} samples, too few after the {args.warmup:g} min warm-up")
             return
-        out.append(f"     RSS {name}: start {warm[0][1]:.0f} MB, end {warm[-1][1]:.0f} MB, "
-                   f"slope {slope(warm):+.2f} MB/min over {(warm[-1][0] - warm[0][0]) / 60:.1f} min")
-    rss_line("learner (before restart)", rss["learner1"])
-    rss_line("learner (after restart)", rss["learner2"])
-    rss_line("actor (mean per process)", rss["actors"])
+        k = slope(warm)
+        check(k <= limit, f"RSS {name}: {warm[0][1]:.0f} MB after warm-up, end {warm[-1][1]:.0f} MB, peak "
+                          f"{max(v for _, v in pts):.0f} MB, slope {k:+.2f} MB/min over "
+                          f"{(warm[-1][0] - warm[0][0]) / 60:.1f} min (limit {limit:g})")
+    rss_line("learner (before restart)", rss["learner1"], args.max_learner_slope)
+    rss_line("learner (after restart)", rss["learner2"], args.max_learner_slope)
+    rss_line("actor (mean per process)", rss["actors"], args.max_actor_slope)
+    for e in (e for e in events if e["kind"] == "flood"):
+        before_f = [v for t, v in rss["learner1"] + rss["learner2"] if t < e["t"]][-1:]
+        peak = max((v for t, v in rss["learner1"] + rss["learner2"] if e["t"] <= t <= e["t_end"] + 60), default=None)
+        if before_f and peak is not None:
+            check(peak - before_f[0] <= 300, f"flood at {e['t'] / 60:.1f} min ({e['sent']}): learner "
+                                             f"{before_f[0]:.0f} -> peak {peak:.0f} MB (limit +300 MB)")
+    write_rss(soak_dir, rss, events)
 
     # samples: published by each actor incarnation (its last status seen in the metrics) vs
     # accounted for by the learner
@@ -274,8 +342,12 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
     glued = 0
     for i, x in enumerate(lines):
         if i + 1 == len(lines) or lines[i + 1].get("resumed_from"):
-            for reason, n in (x.get("dropped") or {}).get("by_reason", {}).items():
-                invalid[reason] = invalid.get(reason, 0) + int(n)
+            # our actors are launch_local.sh's "local-<i>"; the flood's ids and any other sender are not ours
+            for sender, reasons in (x.get("dropped") or {}).get("by_sender", {}).items():
+                if not sender.startswith("local-"):
+                    continue
+                for reason, n in reasons.items():
+                    invalid[reason] = invalid.get(reason, 0) + int(n)
             glued += int(x.get("glued_payloads_recovered", 0))
     check(not invalid, f"no trajectory message of our own actors refused (by reason: {invalid or 'none'}); "
                        f"glued payloads split and kept: {glued}")

@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Soak: scripts/launch_local.sh for 30 minutes under faults, then a report.
 #
-#   scripts/soak.sh [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2]
+#   scripts/soak.sh [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2] [--flood-at 5]
 #                   [--envs-per-actor 8] [--config FILE] [--run-id NAME] [--port P]
 #
 # One actor is SIGKILLed every 3 minutes, a poisoned weights message is published every
-# 5 minutes, and the learner is SIGTERMed and resumed once (at half time). Prints learner
-# and actor RSS at start and end (and the slope), samples lost beyond those in flight,
+# 5 minutes, the learner is flooded once (minute 5: 600 unknown ids x 4 x 1 MiB), and the
+# learner is SIGTERMed and resumed once (at half time). Checks learner and actor RSS growth
+# after a 10-minute warm-up (rss.csv, rss.png; python -m experiments.soak --help for the
+# limits), the flood's peak, samples lost beyond those in flight,
 # policy version and stage across the restart, and actors rejoining. Exit 1 if a check
 # fails. Not part of the test suite (it runs for --minutes).
 set -euo pipefail
