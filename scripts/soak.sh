@@ -13,7 +13,7 @@
 # fails. Not part of the test suite (it runs for --minutes).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-case "${1:-}" in -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
+case "${1:-}" in -h|--help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
 bash "$ROOT/scripts/setup_env.sh"
 cd "$ROOT"
 exec "$ROOT/.venv/bin/python" -m experiments.soak "$@"
