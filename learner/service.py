@@ -291,8 +291,8 @@ class LearnerService:
     def _on_query(self, query) -> None:
         data = self._latest
         if data:
-            import zenoh  # DROP: a querier that stops reading must not hold a Zenoh thread (the actor asks again)
-            query.reply(weights_key(self.run_id), data, congestion_control=zenoh.CongestionControl.DROP)
+            from minesar.wire.session import reply_bytes  # DROP congestion control (its docstring says why)
+            reply_bytes(query, weights_key(self.run_id), data)
 
     # ------------------------------------------------------------------ main loop
     def _publish_weights(self) -> None:

@@ -473,3 +473,27 @@ def test_mtls(h, tmp_path):
     assert decode_status(data, RUN).actor_id == "good"
     h.drain(1.0)
     assert not [s for s in h.seen if s[0] == "L" and s[1] == "stats"]
+
+
+def test_the_learner_answers_weights_queries_with_drop_through_reply_bytes() -> None:
+    """The learner's weights queryable replies through ``reply_bytes`` with congestion control
+    DROP set explicitly (a querier that stops reading must not hold its Zenoh thread); before
+    it has weights it does not reply."""
+    from types import SimpleNamespace
+
+    from learner.service import LearnerService
+
+    class Query:
+        def __init__(self) -> None:
+            self.replies: list = []
+
+        def reply(self, key, payload, **kw) -> None:
+            self.replies.append((key, payload, kw))
+
+    q = Query()
+    LearnerService._on_query(SimpleNamespace(_latest=b"weights", run_id=RUN), q)
+    assert q.replies == [(topics.weights_key(RUN), b"weights", {"congestion_control": zenoh.CongestionControl.DROP})]
+    assert q.replies[0][2]["congestion_control"] != zenoh.CongestionControl.BLOCK
+    q = Query()
+    LearnerService._on_query(SimpleNamespace(_latest=None, run_id=RUN), q)
+    assert q.replies == []

@@ -214,8 +214,15 @@ def payload_bytes(sample_or_zbytes: Any) -> bytes:
 
 
 def reply_bytes(query: zenoh.Query, key: str, data: bytes) -> None:
-    """Answer a query (e.g. for the latest weights) with BLOCK congestion control."""
-    query.reply(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
+    """Answer a query (the learner's latest weights: ``LearnerService._on_query``) the one way
+    MineSAR replies: ``CongestionControl.DROP``, set here rather than left to zenoh's default.
+
+    DROP, not BLOCK: a querier that stops reading (a frozen host) must not hold the learner's
+    Zenoh thread; an actor that misses a reply asks again after its pacing wait, as it does for
+    weights puts, which are DROP too (docs/distributed.md, *Bounds*). A reply has no reliability
+    setting of its own in zenoh: it travels on the transport the query came in on (reliable).
+    """
+    query.reply(key, data, congestion_control=zenoh.CongestionControl.DROP)
 
 
 def get_latest(session: zenoh.Session, key: str, timeout: float = 5.0) -> bytes | None:
