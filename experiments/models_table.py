@@ -1,5 +1,5 @@
 """The README's table of shipped models and of the MAVLink flight check, generated from
-``models/*/model.json`` and ``docs/results/deploy/deploy.json`` (never typed by hand).
+``models/*/model.json`` and ``docs/results/deploy/deploy*.json`` (never typed by hand).
 
     python -m experiments.models_table [--readme README.md]     # prints it; with --readme rewrites
                                                            # the block between the markers
@@ -34,8 +34,11 @@ def table(root: Path = ROOT) -> str:
             how += ", no randomness"
         ev = m["eval"]
         rows.append(f"| `{mj.parent.name}` | {how} | {_cell(ev['original'])} | {_cell(ev['complex'])} |")
-    dj = root / "docs" / "results" / "deploy" / "deploy.json"
-    if dj.is_file():
+    # every model flown by experiments.bench_deploy: deploy.json (the first) and deploy-<model>.json
+    folder = root / "docs" / "results" / "deploy"
+    flights = [folder / "deploy.json"] if (folder / "deploy.json").is_file() else []
+    flights += sorted(folder.glob("deploy-*.json"))
+    for dj in flights:
         d = json.loads(dj.read_text())
         rows += ["", f"Flown over MAVLink/UDP by `deploy.fly` against `deploy.sitl` (`{d['model']}`, "
                  f"{d['episodes']} episodes per layout, same seeds as `minesar.eval`):", "",

@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import pytest
 
 from experiments import recipe_seeds, recipe_table
 from experiments.recipe_plan import VARIANTS, apply_overrides, by_name
@@ -56,3 +59,33 @@ def test_tables_count_seeds_that_meet_both_goals_and_keep_loaded_runs_out_of_the
     text = recipe_table.render(got)
     assert "| 1 | 1.15 M | 8.3 min | 0.90 M | 3.00 M | 99.0% | 80.0% | no |" in text
     assert "(loaded)" in text and "| PPO2-ICM, MineSAR recipe | 3 | 2 of 3 |" in text
+
+
+def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_path):
+    import shutil
+
+    from experiments import models_table, ship_model
+    from minesar.eval import load_agents
+    root = Path(__file__).resolve().parents[1]
+    runs, models = tmp_path / "runs", tmp_path / "models"
+    pol = runs / "recipe-s0" / "policies"
+    pol.mkdir(parents=True)
+    for a in ("uav", "ugv"):
+        shutil.copy2(root / "models" / "mine-v1" / f"{a}.pt", pol / f"{a}.pt")
+    shutil.copy2(root / "models" / "mine-v1" / "config.yaml", runs / "recipe-s0" / "config.yaml")
+    for lay, rate in (("original", 0.99), ("complex", 0.9)):
+        (runs / f"recipe-s0.eval_{lay}.json").write_text(json.dumps(
+            {"episodes": 1000, "seed": 0, "success_rate": rate, "ci95": [rate - 0.01, rate + 0.005],
+             "uav_arrival_rate": 1.0, "collision_rate": 0.0, "timeout_rate": 0.0, "mean_episode_s": 11.0}))
+    r = {**result(0, 0.99, 0.9), "run_id": "recipe-s0", "config": {"env": {"layout": "original", "randomize": "obstacles"}},
+         "commands": {"train": "bash scripts/launch_local.sh --seed 0", "eval": []}}
+    res = tmp_path / "recipe-s0.json"
+    res.write_text(json.dumps(r))
+    out = ship_model.ship(res, "recipe-s0", runs, models)
+    pols, stage = load_agents(out)
+    assert set(pols) == {"uav", "ugv"} and stage >= 1
+    m = json.loads((out / "model.json").read_text())
+    assert m["eval"]["complex"]["success_rate"] == 0.9 and m["run_id"] == "recipe-s0"
+    assert "| `recipe-s0` |" in models_table.table(tmp_path)
+    with pytest.raises(FileExistsError):
+        ship_model.ship(res, "recipe-s0", runs, models)
