@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import socket
 import subprocess
 from pathlib import Path
 
@@ -58,6 +59,27 @@ def binary() -> Path | None:
 def why_absent() -> str:
     return (f"ArduCopter SITL not built for deploy/ardupilot_pins.txt (expected {source_dir()}/build/sitl/bin/"
             f"arducopter with a matching {cache_dir()}/BUILT): run scripts/build_ardupilot.sh (~6.5 min on 2 cores)")
+
+
+def _free(kind: int, port: int) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_instance(start: int = 1, stop: int = 60) -> int:
+    """An instance number whose ports are free now: SITL's TCP serial ports (5760 + 10 N + 0..9) and
+    the JSON backend's UDP port (9002 + 10 N)."""
+    for n in range(start, stop):
+        if all(_free(socket.SOCK_STREAM, 5760 + 10 * n + k) for k in range(10)) \
+                and _free(socket.SOCK_DGRAM, 9002 + 10 * n):
+            return n
+    raise RuntimeError(f"no SITL instance in {start}..{stop - 1} has its ports free")
 
 
 class ArduCopterSITL:

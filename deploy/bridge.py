@@ -39,12 +39,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
 from deploy.autopilot import PX4, Profile, profile_for
+from deploy.envelope import TiltGuard
 from deploy.link import UdpLink
 from deploy.manifest import UGV_FRAME, UGV_TYPE_MASK, load_manifest, ugv_command_table
 from deploy.runtime import OnnxPolicy
 from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
-from minesar.mavlink.commands import CommandEncoder, CommandScales, action_to_command
+from minesar.mavlink.commands import CommandEncoder, CommandScales, RateThrustCommand, action_to_command
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
 from minesar.stats import percentile, wilson_interval
@@ -113,13 +114,14 @@ class VehicleSide:
     streams_asked: float = 0.0
     last_text: str = ""
     frame_offset: tuple[float, float, float, float] | None = None  # x, y, z, yaw: autopilot local -> mine
+    seen_ids: set[int] | None = None  # message ids heard from the autopilot itself (component 1)
 
 
 class FlightBridge:
     def __init__(self, policy_dir: str | Path, uav: str, ugv: str | None = None, signing_key: bytes | None = None,
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
                  lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
-                 uav_sensors: str | None = None) -> None:
+                 uav_sensors: str | None = None, tilt_guard: bool | None = None) -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -137,6 +139,9 @@ class FlightBridge:
             self.sides["ugv"] = self._side("ugv", ugv, 2, signing_key)
         self.uav_encoder = CommandEncoder(BRIDGE_SYSTEM, BRIDGE_COMPONENT, 1, 1, signing_key)
         self.sensor_link = UdpLink(uav_sensors) if uav_sensors else None
+        # None: keep the training vehicle's tilt limit for autopilots that do not (ArduPilot), not for PX4
+        self.tilt_guard_mode = tilt_guard
+        self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]))
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
@@ -178,9 +183,21 @@ class FlightBridge:
         side.last_request = time.monotonic()
 
     def _send_uav(self, tick: int, t_recv: float) -> None:
-        obs = self.uav_obs.observation(self.uav_prev)
-        act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
-        self._send(self.sides["uav"], self.uav_encoder.encode(action_to_command(act, self.scales), tick & 0xFFFFFFFF))
+        side = self.sides["uav"]
+        if self.announced and not self.running and side.profile is not PX4:
+            # ArduPilot flies what it gets at once (no OFFBOARD-style gate): until the episode
+            # starts, level and hover thrust, so nothing winds up its rate integrators on the stand
+            act = np.zeros(4, np.float32)
+            cmd = RateThrustCommand(0.0, 0.0, 0.0, self.scales.hover_thrust)
+        else:
+            obs = self.uav_obs.observation(self.uav_prev)
+            act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
+            cmd = action_to_command(act, self.scales)
+            guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4
+            if guard and self.uav_obs.attitude is not None:
+                a = self.uav_obs.attitude
+                cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z))
+        self._send(side, self.uav_encoder.encode(cmd, tick & 0xFFFFFFFF))
         self.latency_ms["uav"].append((time.perf_counter() - t_recv) * 1e3)
         self.uav_sent = act
         self.sides["uav"].setpoints_sent += 1
@@ -203,6 +220,10 @@ class FlightBridge:
         if m.get_srcSystem() != side.system_id:
             return
         side.heard = time.monotonic()
+        if m.get_srcComponent() == 1:
+            if side.seen_ids is None:
+                side.seen_ids = set()
+            side.seen_ids.add(m.get_msgId())
         t = m.get_type()
         if t == "HEARTBEAT":
             if m.autopilot == M.MAV_AUTOPILOT_INVALID or m.get_srcComponent() != 1:
@@ -335,10 +356,11 @@ class FlightBridge:
         prof, now = side.profile, time.monotonic()
         if prof is None:
             return
-        if prof.streams and not self._fresh(side) and now - side.streams_asked > 2 * RETRY_S:
+        missing = [i for i in prof.streams if i not in (side.seen_ids or ())]
+        if missing and now - side.streams_asked > 2 * RETRY_S:
             side.streams_asked = now
             interval_us = 1e6 / float(self.manifest["control_hz"])
-            for msg_id in prof.streams:
+            for msg_id in missing:
                 self._command(side, px4.CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval_us)
         if side.params_ok or not prof.required or now - side.param_asked < RETRY_S:
             return
@@ -445,6 +467,7 @@ class FlightBridge:
                 "latency_telemetry_to_setpoint": lat, "onnx_inference": inf,
                 "refused": {a: dict(s.reader.rejected) for a, s in self.sides.items()},
                 "unknown_ranges": dict(self.uav_obs.counts + self.ugv_obs.counts),
+                "tilt_guard_limited": self.tilt_guard.limited,
                 "provenance": self.manifest.get("provenance", {}), "results": self.results}
 
     def close(self) -> None:

@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stale-s", type=float, default=0.5, help="telemetry older than this stops setpoints (s)")
     ap.add_argument("--lost-s", type=float, default=3.0, help="silence after which a vehicle counts as lost (s)")
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="wait this long for the vehicles (s)")
+    ap.add_argument("--tilt-guard", choices=("auto", "on", "off"), default="auto",
+                    help="keep the training vehicle's tilt limit in the bridge; auto: for ArduPilot, not PX4")
     args = ap.parse_args(argv)
     from deploy.bridge import FlightBridge, VehicleLost, VehicleRefused
     from deploy.cli import stop_on_signals
@@ -45,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
         bridge = FlightBridge(args.policy, args.uav, args.ugv, key, args.episodes, args.tlog, args.stale_s,
-                              args.lost_s, args.connect_timeout, uav_sensors=args.uav_sensors)
+                              args.lost_s, args.connect_timeout, uav_sensors=args.uav_sensors,
+                              tilt_guard={"auto": None, "on": True, "off": False}[args.tilt_guard])
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

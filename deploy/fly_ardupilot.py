@@ -34,18 +34,20 @@ FIRMWARE_PARAMS = {"FENCE_ENABLE": 0, "FS_THR_ENABLE": 0, "BATT_MONITOR": 0, "SE
 
 
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
-        workdir: str | Path | None = None, instance: int = 0, log=print, quad: QuadParams | None = None,
-        extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0) -> dict[str, Any]:
+        workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
+        extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
+        tilt_guard: bool = True) -> dict[str, Any]:
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
     work.mkdir(parents=True, exist_ok=True)
     p_fc, p_world, p_sensors = free_udp_ports(3)
+    instance = ardupilot.free_instance() if instance is None else instance
     json_port = 9002 + 10 * instance
     world_json = work / "world.json"
     world = subprocess.Popen([sys.executable, "-m", "deploy.mine_json", "--layout", layout, "--seed", str(seed),
                               "--episodes", str(episodes), "--port", str(json_port),
                               "--autopilot", f"udpin:127.0.0.1:{p_world}", "--sensors", f"udpout:127.0.0.1:{p_sensors}",
-                              "--json", str(world_json)], cwd=ROOT, stdout=open(work / "world.log", "w"),
+                              "--json", str(world_json), "--trace", str(work / "trace.jsonl")], cwd=ROOT, stdout=open(work / "world.log", "w"),
                              stderr=subprocess.STDOUT)
     params = {**(quad or QuadParams()).firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
     sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
@@ -56,7 +58,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     sitl.start()
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
                           uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
-                          stale_s=2.0, lost_s=10.0)
+                          stale_s=2.0, lost_s=10.0, tilt_guard=tilt_guard)
     try:
         summary = bridge.run()
     finally:
@@ -68,6 +70,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
             world.wait(10)
         sitl.stop()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
+                           "tilt_guard": tilt_guard,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
     try:
         out["world"] = json.loads(world_json.read_text())
@@ -84,9 +87,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--speedup", type=float, default=5.0, help="SITL speed-up over real time (default 5)")
-    ap.add_argument("--instance", type=int, default=0, help="SITL instance (ports + 10 x N)")
+    ap.add_argument("--instance", type=int, default=None, help="SITL instance (ports + 10 x N; default: a free one)")
     ap.add_argument("--workdir", default=None, help="keep logs here (default: a temporary folder)")
     ap.add_argument("--json", default=None, help="write the result here")
+    ap.add_argument("--no-tilt-guard", action="store_true",
+                    help="do not keep the training vehicle's tilt limit in the bridge (deploy/envelope.py)")
     args = ap.parse_args(argv)
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
@@ -94,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
-    out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance)
+    out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
+              tilt_guard=not args.no_tilt_guard)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     b, w = out["bridge"], out["world"] or {}

@@ -27,7 +27,8 @@ error). The transform is announced as LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET (x
 yaw = yaw_k); the bridge maps ArduPilot's local frame back into the mine's with it.
 
 Start: when ArduCopter's HEARTBEAT (on ``--autopilot``) shows it armed in GUIDED_NOGPS (and, at
-stage 2, the UGV armed in OFFBOARD), the stand lets go. A collision force-disarms ArduCopter
+stage 2, the UGV armed in OFFBOARD) and its motors lift the vehicle's weight (it spools up over
+MOT_SPOOL_TIME first; the bridge sends hover thrust until the start), the stand lets go. A collision force-disarms ArduCopter
 (COMMAND_LONG ARM_DISARM 0, 21196), as deploy.sitl disarms a crashed vehicle.
 
 The UGV (stage 2) stays deploy.sitl's PX4-style rover (``deploy.vehicle.Vehicle``) on ``--ugv``:
@@ -132,7 +133,7 @@ class ExternalDynamics:
 class MineJSONWorld:
     def __init__(self, layout: str, seed: int, autopilot: str, sensors: str, episodes: int | None = None,
                  stage: int = 1, ugv: str | None = None, port: int = 9002, quad: QuadParams | None = None,
-                 quiet: bool = False) -> None:
+                 quiet: bool = False, trace: str | None = None) -> None:
         if stage == 2 and ugv is None:
             raise ValueError("--stage 2 needs --ugv (the UGV stays deploy.sitl's rover)")
         self.env = make_env(layout, stage=stage)
@@ -176,6 +177,8 @@ class MineJSONWorld:
         self.last_frame_count = -1
         self.last_ready = -1e9
         self.uav_crashed = False
+        self.trace = open(trace, "w") if trace else None  # one JSON line per tick: what the firmware flew
+        self.last_pwm: tuple[int, ...] = (0, 0, 0, 0)
 
     # ------------------------------------------------------------------ MAVLink
     def _announce(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
@@ -243,7 +246,9 @@ class MineJSONWorld:
                 self.last_ready = self.t
                 self._announce(f"ep {self.episode} ready: arm, GUIDED_NOGPS to start")
             ugv_ok = self.ugv is None or (self.ugv.armed and self.ugv.offboard)
-            if self.fc_armed and self.fc_mode == ap.COPTER_GUIDED_NOGPS and ugv_ok:
+            lift = sum(self.quad.p.thrust_fraction(p) for p in self.last_pwm[:4]) * self.quad.motor_max
+            if self.fc_armed and self.fc_mode == ap.COPTER_GUIDED_NOGPS and ugv_ok \
+                    and lift >= 0.95 * self.quad.p.mass * self.quad.p.gravity:
                 self.state = "running"
                 if self.ugv is not None:
                     self.ugv.in_flight = False
@@ -280,6 +285,12 @@ class MineJSONWorld:
                 return
             self._reset()
         self._sensors(int(round(self.t * 1000)))
+        if self.trace:
+            q, u = self.quad, self.env.uav
+            self.trace.write(json.dumps({"t": round(self.t, 4), "ep": self.episode, "state": self.state,
+                                         "armed": self.fc_armed, "mode": self.fc_mode, "pos": [u.x, u.y, u.z],
+                                         "vel": [q.vx, q.vy, q.vz], "q": [q.qw, q.qx, q.qy, q.qz],
+                                         "rates": [q.wx, q.wy, q.wz], "pwm": list(self.last_pwm[:4])}) + "\n")
         self.tick += 1
 
     def _end(self) -> None:
@@ -331,6 +342,7 @@ class MineJSONWorld:
                 self.counts["sitl_restarted"] += 1
             self.last_frame_count = count
             dt = min(max(1.0 / rate, 1.0 / 4000.0), 0.02)
+            self.last_pwm = pwm
             self._physics(pwm, dt)
             self.t += dt
             if self.t >= self.next_tick:
@@ -349,6 +361,8 @@ class MineJSONWorld:
                 "counts": dict(self.counts), "physics_time_s": self.t, "results": self.results}
 
     def close(self) -> None:
+        if self.trace:
+            self.trace.close()
         self.sock.close()
         self.ap_link.close()
         self.sensor_link.close()
@@ -369,12 +383,13 @@ def main(argv: list[str] | None = None) -> int:
     ap_.add_argument("--ugv", default=None, help="UGV link (stage 2), e.g. udpout:127.0.0.1:14541")
     ap_.add_argument("--json", default=None, help="write the summary here at exit")
     ap_.add_argument("--quiet", action="store_true")
+    ap_.add_argument("--trace", default=None, help="write the UAV's state per tick (JSON lines) here")
     args = ap_.parse_args(argv)
     try:
         if args.episodes is not None and args.episodes < 1:
             raise ValueError("--episodes must be >= 1")
         world = MineJSONWorld(args.layout, args.seed, args.autopilot, args.sensors, args.episodes, args.stage,
-                              args.ugv, args.port, quiet=args.quiet)
+                              args.ugv, args.port, quiet=args.quiet, trace=args.trace)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -144,16 +144,18 @@ def step_metrics(t: np.ndarray, r: np.ndarray, step: float) -> dict[str, float]:
             "overshoot": float(f.max() - 1.0), "final_fraction": float(f[-5:].mean()), "fit_delay_s": d, "fit_tau_s": tau}
 
 
-def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: float = 1.0, log=print) -> dict[str, Any]:
+def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: float = 1.0, log=print,
+            extra_params: dict[str, float] | None = None) -> dict[str, Any]:
     from minesar.sim.uav import UAVParams
     work = Path(tempfile.mkdtemp(prefix="minesar-ratestep-"))
     (port,) = free_udp_ports(1)
-    instance = 6
+    instance = ardupilot.free_instance()
     qp = QuadParams()
     server = FreeFlightJSON(9002 + 10 * instance, qp) if physics == "json" else None
     params = {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0, "FS_THR_ENABLE": 0, "FENCE_ENABLE": 0}
     if physics == "json":
         params.update(qp.firmware_params())
+    params.update(extra_params or {})
     sitl = ardupilot.ArduCopterSITL(work, f"udpclient:127.0.0.1:{port}",
                                     model="JSON:127.0.0.1" if physics == "json" else "quad", params=params,
                                     speedup=speedup, instance=instance)
@@ -206,7 +208,7 @@ def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: f
     tau = UAVParams().rate_tau
     keys = results[0].keys() if results else []
     mean = {k: float(np.nanmean([r[k] for r in results])) for k in keys if k != "sign"}
-    return {"physics": physics, "step_rad_s": rate, "steps": results, "mean": mean,
+    return {"physics": physics, "step_rad_s": rate, "params": extra_params or {}, "steps": results, "mean": mean,
             "uav_py": {"model": "first-order lag", "rate_tau_s": tau, "delay_10pct_s": -tau * math.log(0.9),
                        "t63_s": tau, "rise_10_90_s": tau * math.log(9.0), "overshoot": 0.0},
             "workdir": str(work)}
@@ -219,11 +221,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1.0, help="roll-rate step (rad/s)")
     ap.add_argument("--steps", type=int, default=3, help="step pairs (+rate, -rate)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="an ArduCopter parameter for the measurement (repeatable)")
     args = ap.parse_args(argv)
+    try:
+        extra = {k: float(v) for k, v in (p.split("=", 1) for p in args.param)}
+    except ValueError:
+        print(f"error: --param needs NAME=VALUE, got {args.param}", file=sys.stderr)
+        return 2
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
         return 2
-    out = measure(args.physics, args.rate, args.steps)
+    out = measure(args.physics, args.rate, args.steps, extra_params=extra)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     m, u = out["mean"], out["uav_py"]

@@ -124,3 +124,25 @@ def test_frame_map_is_continuous_and_the_bridge_inverts_it() -> None:
         q /= np.linalg.norm(q)
         qb = _to_mine(AttitudeQuaternion(*m.quat(*q), 0, 0, 0, 5), off)
         assert np.allclose([qb.w, qb.x, qb.y, qb.z], q, atol=1e-9) or np.allclose([qb.w, qb.x, qb.y, qb.z], -q, atol=1e-9)
+
+
+def test_tilt_guard_keeps_the_training_cone() -> None:
+    from deploy.envelope import TiltGuard
+    from minesar.mavlink.commands import RateThrustCommand
+    g = TiltGuard(25.0, margin_deg=3.0, tau_s=0.1)
+
+    def roll_q(deg: float) -> tuple[float, float, float, float]:
+        a = math.radians(deg) / 2
+        return (math.cos(a), math.sin(a), 0.0, 0.0)
+    c = RateThrustCommand(1.0, 0.5, 0.3, 0.6)
+    assert g.apply(c, roll_q(10.0)) is c                      # inside the cone: untouched
+    out = g.apply(RateThrustCommand(1.0, 0.0, 0.0, 0.6), roll_q(25.0))
+    assert abs(out.roll_rate) < 1e-9 and out.thrust == 0.6    # at the limit: no more rolling outwards
+    back = g.apply(RateThrustCommand(-1.0, 0.0, 0.0, 0.6), roll_q(25.0))
+    assert back.roll_rate == pytest.approx(-1.0)              # rolling back in is free
+    past = g.apply(RateThrustCommand(0.0, 0.0, 0.0, 0.6), roll_q(30.0))
+    assert past.roll_rate == pytest.approx(-math.radians(5.0) / 0.1, rel=1e-6)  # pulled back to the cone
+    half = g.apply(RateThrustCommand(1.0, 0.0, 0.0, 0.6), roll_q(23.5))
+    assert half.roll_rate == pytest.approx(0.5, abs=1e-6)     # faded over the margin
+    pitch_only = g.apply(RateThrustCommand(0.0, 1.0, 0.0, 0.6), roll_q(25.0))
+    assert pitch_only.pitch_rate == pytest.approx(1.0, abs=1e-9)  # at the roll limit, pitching does not tilt more (to first order)
