@@ -2,11 +2,11 @@
 torch, flies an exported policy against ``deploy.sitl`` (issue 16, item 5).
 
 ``bridge/`` builds the wheel from this repository's sources (``bridge/bridge_backend.py``
-stages the files of ``bridge/modules.txt``). It is installed into a venv made with
-``--without-pip`` and nothing borrowed from this one; pip resolves its dependencies
-(onnxruntime, pymavlink, numpy and theirs) from a wheelhouse outside the repository,
-``~/.cache/minesar/wheels/bridge`` (``MINESAR_BRIDGE_WHEELHOUSE``), filled once by
-``pip download`` from the configured index. The policy is exported, and the SITL run, with this
+stages the files ``deploy/fly.py`` imports, found by reading their import statements). It is
+installed into a venv made with ``--without-pip`` and nothing borrowed from this one; pip
+resolves its dependencies (onnxruntime, pymavlink, numpy and theirs) from a wheelhouse outside
+the repository, ``~/.cache/minesar/wheels/bridge`` (``MINESAR_BRIDGE_WHEELHOUSE``), filled once
+by ``pip download`` from the configured index. The policy is exported, and the SITL run, with this
 venv (torch, pymunk); the bridge runs from the fresh venv in a folder outside the checkout.
 """
 from __future__ import annotations
@@ -40,13 +40,17 @@ def _run(cmd: list, cwd: Path, timeout: float = 300, check: bool = True) -> subp
     return r
 
 
-def _listed_modules() -> list[str]:
+def _backend():
     sys.path.insert(0, str(BRIDGE))
     try:
-        from bridge_backend import modules
+        import bridge_backend
     finally:
         sys.path.remove(str(BRIDGE))
-    return modules()
+    return bridge_backend
+
+
+def _staged_modules() -> list[str]:
+    return _backend().closure(ROOT)
 
 
 def _dotted(path: str) -> str:
@@ -83,14 +87,18 @@ def bridge_venv(tmp_path_factory) -> tuple[Path, Path]:
     return wheels[0], py
 
 
-def test_the_bridge_wheel_holds_exactly_the_listed_modules(bridge_venv) -> None:
+def test_the_bridge_wheel_holds_what_fly_imports_and_nothing_else(bridge_venv) -> None:
     wheel, _ = bridge_venv
     names = [n for n in zipfile.ZipFile(wheel).namelist() if ".dist-info/" not in n]
-    assert sorted(names) == sorted(_listed_modules())
+    assert sorted(names) == _staged_modules()
+    assert {"deploy/fly.py", "deploy/bridge.py", "minesar/mavlink/observation.py", "minesar/sim/spec.py"} <= set(names)
+    assert not [n for n in names if n.startswith(("minesar/nn/", "minesar/wire/", "learner/", "actors/"))
+                or n in ("minesar/sim/env.py", "deploy/export.py", "deploy/sitl.py")], names
     assert sorted(_requires(wheel)) == ["numpy>=1.26", "onnxruntime>=1.18", "pymavlink>=2.4.40"]
+    assert sorted(r.split(">")[0] for r in _requires(wheel)) == sorted(_backend().ALLOWED)
     bridge_version = tomllib.loads((BRIDGE / "pyproject.toml").read_text())["project"]["version"]
     assert bridge_version == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-    for m in _listed_modules():  # built from the repository's files, not copies of them
+    for m in names:  # built from the repository's files, not copies of them
         assert zipfile.ZipFile(wheel).read(m) == (ROOT / m).read_bytes(), m
 
 
@@ -114,8 +122,8 @@ def test_the_bridge_venv_has_no_torch_and_its_own_copy(bridge_venv) -> None:
 
 
 def test_a_flight_from_the_bridge_wheel_outside_the_checkout(bridge_venv, exported_policy) -> None:
-    """Every episode the SITL runs ends as the bridge says, and the flight imports exactly the
-    project modules the wheel holds (``-X importtime``: none missing, none shipped unused)."""
+    """Every episode the SITL runs ends as the bridge says; every project module the flight
+    imports (``-X importtime``) is one the wheel holds."""
     _, py = bridge_venv
     elsewhere = py.parents[2] / "elsewhere"
     pu, pg = free_udp_ports(2)
@@ -147,6 +155,38 @@ def test_a_flight_from_the_bridge_wheel_outside_the_checkout(bridge_venv, export
     assert summary["latency_telemetry_to_setpoint"]["ugv"]["n"] > 50
     imported = {m.group(1) for m in re.finditer(r"^import time:\s+\d+ \|\s+\d+ \|\s+(\S+)$", err, re.M)}
     ours = {m for m in imported if m.split(".")[0] in ("deploy", "minesar")} | {"deploy.fly"}  # fly runs as __main__
-    assert ours == {_dotted(m) for m in _listed_modules()}
+    shipped = {_dotted(m) for m in _staged_modules()}
+    assert ours <= shipped, ours - shipped
     print(f"bridge flight: {summary['episodes']} episodes, success {summary['success_rate']:.0%}, "
-          f"{len(ours)} project modules imported; {out.strip().splitlines()[-1]}")
+          f"{len(ours)} of the wheel's {len(shipped)} project modules imported; {out.strip().splitlines()[-1]}")
+
+
+def _tree(tmp: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_text(text)
+    return tmp
+
+
+def test_the_staging_follows_every_import_and_refuses_heavy_ones(tmp_path) -> None:
+    """Relative, function-level and ``from package import module`` imports are followed (with the
+    packages' ``__init__.py``); a TYPE_CHECKING import is not; torch anywhere on the path, even
+    inside a function, refuses the build naming the file; so does a project module that is not there."""
+    backend = _backend()
+    base = {"deploy/__init__.py": "",
+            "deploy/fly.py": "from deploy import link\ndef main():\n    from minesar.mavlink import x\n",
+            "deploy/link.py": "import socket\nimport numpy as np\n", "deploy/export.py": "import torch\n",
+            "minesar/__init__.py": "", "minesar/mavlink/__init__.py": "from ._link import y\nfrom .x import z\n",
+            "minesar/mavlink/_link.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import torch\n",
+            "minesar/mavlink/x.py": "from .. import stats\n", "minesar/stats.py": "import math\n",
+            "minesar/unused.py": ""}
+    root = _tree(tmp_path / "ok", base)
+    assert backend.closure(root) == ["deploy/__init__.py", "deploy/fly.py", "deploy/link.py", "minesar/__init__.py",
+                                     "minesar/mavlink/__init__.py", "minesar/mavlink/_link.py", "minesar/mavlink/x.py",
+                                     "minesar/stats.py"]
+    heavy = _tree(tmp_path / "heavy", dict(base, **{"minesar/stats.py": "def f():\n    import torch.nn\n"}))
+    with pytest.raises(backend.BridgeImportError, match="minesar/stats.py imports 'torch.nn'"):
+        backend.closure(heavy)
+    missing = _tree(tmp_path / "missing", dict(base, **{"deploy/link.py": "from deploy.gone import thing\n"}))
+    with pytest.raises(backend.BridgeImportError, match="deploy/link.py imports 'deploy.gone'"):
+        backend.closure(missing)
