@@ -141,7 +141,7 @@ class FlightBridge:
         self.sensor_link = UdpLink(uav_sensors) if uav_sensors else None
         # None: keep the training vehicle's tilt limit for autopilots that do not (ArduPilot), not for PX4
         self.tilt_guard_mode = tilt_guard
-        self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]))
+        self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]), lookahead_s=0.15)
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
@@ -196,7 +196,7 @@ class FlightBridge:
             guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4
             if guard and self.uav_obs.attitude is not None:
                 a = self.uav_obs.attitude
-                cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z))
+                cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z), (a.rollspeed, a.pitchspeed, a.yawspeed))
         self._send(side, self.uav_encoder.encode(cmd, tick & 0xFFFFFFFF))
         self.latency_ms["uav"].append((time.perf_counter() - t_recv) * 1e3)
         self.uav_sent = act

@@ -40,6 +40,13 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
     work.mkdir(parents=True, exist_ok=True)
+    bridge_log = open(work / "bridge.log", "w")
+    user_log = log
+
+    def log(text: str) -> None:  # noqa: F811 - every bridge line is kept beside the world's and SITL's logs
+        bridge_log.write(text + "\n")
+        bridge_log.flush()
+        user_log(text)
     p_fc, p_world, p_sensors = free_udp_ports(3)
     instance = ardupilot.free_instance() if instance is None else instance
     json_port = 9002 + 10 * instance
@@ -69,6 +76,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
             world.terminate()
             world.wait(10)
         sitl.stop()
+        bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
                            "tilt_guard": tilt_guard,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}

@@ -279,7 +279,8 @@ class MineJSONWorld:
                     self.ugv.set_mode(px4.MODE_HOLD)
             if not env.agents:
                 self._end()
-        elif self.state == "ended" and self.t - self.end_t >= 1.0:
+        elif self.state == "ended" and self.t - self.end_t >= 1.0 \
+                and (abs(self.quad.qx) + abs(self.quad.qy) < 1e-3 or self.t - self.end_t >= 5.0):
             if self.episodes is not None and len(self.results) >= self.episodes:
                 self.stop = True
                 return
@@ -310,10 +311,10 @@ class MineJSONWorld:
         free = self.state == "running" and "uav" in self.env.agents and not self.uav_crashed
         if free:
             q.step(pwm, dt)
+        elif self.state == "ended":
+            q.right(dt)  # picked up: back to level (gyro reads the turn), so the reset's level pose is no jump
         else:
             q.hold()  # on the stand, holding over the victim once arrived, or crashed
-            if self.state == "running" and "uav" not in self.env.agents:
-                q.vx = q.vy = q.vz = 0.0
 
     def _reply(self) -> bytes:
         q, m = self.quad, self.map

@@ -98,6 +98,36 @@ class MotorQuad:
         g = self.p.gravity  # R^T (0, 0, -g): the third row of R, times -g
         self.accel_body = (-g * 2 * (x * z - w * y), -g * 2 * (y * z + w * x), -g * (1 - 2 * (x * x + y * y)))
 
+    def right(self, dt: float, max_rate: float = 1.5) -> None:
+        """Held, turned back to level at its heading at up to ``max_rate`` rad/s; the gyro reads the turn."""
+        w, x, y, z = self.qw, self.qx, self.qy, self.qz
+        yaw = self.yaw
+        tw, tz = math.cos(yaw / 2), math.sin(yaw / 2)  # level at this heading
+        # error rotation e = q^-1 (x) target, as a body-frame rotation vector
+        ew = w * tw + z * tz
+        ex = -x * tw + y * tz
+        ey = -y * tw - x * tz
+        ez = -z * tw + w * tz
+        if ew < 0:
+            ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        s = math.sqrt(ex * ex + ey * ey + ez * ez)
+        angle = 2 * math.atan2(s, ew)
+        self.vx = self.vy = self.vz = 0.0
+        if angle < 1e-6:
+            self.wx = self.wy = self.wz = 0.0
+            self.hold()
+            return
+        rate = min(max_rate, angle / dt)
+        self.wx, self.wy, self.wz = ex / s * rate, ey / s * rate, ez / s * rate
+        wx, wy, wz, h = self.wx, self.wy, self.wz, 0.5 * dt
+        w, x, y, z = (w - h * (x * wx + y * wy + z * wz), x + h * (w * wx + y * wz - z * wy),
+                      y + h * (w * wy - x * wz + z * wx), z + h * (w * wz + x * wy - y * wx))
+        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        self.qw, self.qx, self.qy, self.qz = w * n, x * n, y * n, z * n
+        wx, wy, wz = self.wx, self.wy, self.wz
+        self.hold()
+        self.wx, self.wy, self.wz = wx, wy, wz
+
     def step(self, pwm: list[int] | tuple[int, ...], dt: float) -> None:
         """Advance ``dt`` seconds with motor PWMs ``pwm[0..3]`` (semi-implicit Euler)."""
         P = self.p

@@ -146,3 +146,15 @@ def test_tilt_guard_keeps_the_training_cone() -> None:
     assert half.roll_rate == pytest.approx(0.5, abs=1e-6)     # faded over the margin
     pitch_only = g.apply(RateThrustCommand(0.0, 1.0, 0.0, 0.6), roll_q(25.0))
     assert pitch_only.pitch_rate == pytest.approx(1.0, abs=1e-9)  # at the roll limit, pitching does not tilt more (to first order)
+
+
+def test_righting_turns_back_to_level_with_the_gyro_reading_it() -> None:
+    q = MotorQuad()
+    a = math.radians(150) / 2
+    q.qw, q.qx, q.qy, q.qz = math.cos(a), math.sin(a), 0.0, 0.0  # crashed upside down-ish
+    dt, turned = 1 / 400, 0.0
+    for _ in range(800):
+        q.right(dt)
+        turned += abs(q.wx) * dt
+        assert math.sqrt(q.wx ** 2 + q.wy ** 2 + q.wz ** 2) <= 1.5 + 1e-9
+    assert abs(q.qx) < 1e-6 and abs(q.qy) < 1e-6 and turned == pytest.approx(math.radians(150), rel=1e-3)
