@@ -82,6 +82,16 @@ def free_instance(start: int = 1, stop: int = 60) -> int:
     raise RuntimeError(f"no SITL instance in {start}..{stop - 1} has its ports free")
 
 
+def _die_with_parent() -> None:
+    """Child side of Popen: SIGKILL when the parent dies (Linux prctl), so a killed run leaves no SITL."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class ArduCopterSITL:
     """One ArduCopter SITL process; ``stop()`` (or the context manager) ends it."""
 
@@ -110,7 +120,7 @@ class ArduCopterSITL:
     def start(self) -> "ArduCopterSITL":
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL)
+                                     stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         return self
 
     def alive(self) -> bool:

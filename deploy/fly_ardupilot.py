@@ -55,7 +55,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
                               "--episodes", str(episodes), "--port", str(json_port),
                               "--autopilot", f"udpin:127.0.0.1:{p_world}", "--sensors", f"udpout:127.0.0.1:{p_sensors}",
                               "--json", str(world_json), "--trace", str(work / "trace.jsonl")], cwd=ROOT, stdout=open(work / "world.log", "w"),
-                             stderr=subprocess.STDOUT)
+                             stderr=subprocess.STDOUT, preexec_fn=ardupilot._die_with_parent)
     params = {**(quad or QuadParams()).firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
     sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
                                     params=params, speedup=speedup, serials={1: f"udpclient:127.0.0.1:{p_world}"},

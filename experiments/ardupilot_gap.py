@@ -62,19 +62,20 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
             "results": [r["success"] for r in out["results"]]}
 
 
-def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float) -> dict:
+def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
+                  params: dict[str, float] | None = None) -> dict:
     from deploy.fly_ardupilot import fly
-    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None)
+    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params)
     w = o["world"] or {}
     return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
-            "wall_s": o["wall_s"], "speedup": speedup,
+            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {},
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
 def table(data: dict) -> str:
-    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) "
+            "| ArduCopter, rate loop tuned |", "|---|---|---|---|---|---|---|---|"]
     for key in sorted(data["runs"]):
         e = data["runs"][key]
         model, layout = key.split("/")
@@ -84,7 +85,25 @@ def table(data: dict) -> str:
             gap = f"{100 * (e['eval']['success_rate'] - e['ardupilot']['success_rate']):+.0f} points"
         n = (e.get("ardupilot") or e.get("sitl") or e.get("eval") or {}).get("episodes", "-")
         rows.append(f"| {model} | {layout} | {n} | {pct(e.get('eval'))} | {pct(e.get('sitl'))} | "
-                    f"{pct(e.get('ardupilot'))} | {gap} |")
+                    f"{pct(e.get('ardupilot'))} | {gap} | {pct(e.get('ardupilot-tuned'))} |")
+    return "\n".join(rows) + "\n"
+
+
+def rate_table(paths: list[str]) -> str:
+    """Markdown table of deploy.rate_step results (JSON files), beside uav.py's first-order lag."""
+    rows = ["| physics | firmware settings | steps | delay to 10 % | t63 | rise 10-90 % | overshoot | fit: delay + tau |",
+            "|---|---|---|---|---|---|---|---|"]
+    u = None
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        m, u = d["mean"], d["uav_py"]
+        params = ", ".join(f"{k}={v:g}" for k, v in d.get("params", {}).items()) or "defaults"
+        rows.append(f"| {d['physics']} | {params} | {len(d['steps'])} | {m['delay_10pct_s'] * 1e3:.0f} ms | "
+                    f"{m['t63_s'] * 1e3:.0f} ms | {m['rise_10_90_s'] * 1e3:.0f} ms | {m['overshoot']:+.0%} | "
+                    f"{m['fit_delay_s'] * 1e3:.0f} + {m['fit_tau_s'] * 1e3:.0f} ms |")
+    if u:
+        rows.append(f"| minesar/sim/uav.py | first-order lag | - | {u['delay_10pct_s'] * 1e3:.0f} ms | "
+                    f"{u['t63_s'] * 1e3:.0f} ms | {u['rise_10_90_s'] * 1e3:.0f} ms | +0% | 0 + {u['rate_tau_s'] * 1e3:.0f} ms |")
     return "\n".join(rows) + "\n"
 
 
@@ -98,8 +117,15 @@ def main() -> int:
     ap.add_argument("--runners", nargs="+", default=["eval", "sitl", "ardupilot"], choices=["eval", "sitl", "ardupilot"])
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "ardupilot" / "ardupilot.json"))
     ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
+    ap.add_argument("--firmware-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="an ArduCopter parameter for the ardupilot runner (repeatable); results go under 'ardupilot-tuned'")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
+    ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
+                    help="only print the rate-step table of these python -m deploy.rate_step --json files")
     args = ap.parse_args()
+    if args.rate_table:
+        print(rate_table(args.rate_table), end="")
+        return 0
     if args.table:
         print(table(json.loads(Path(args.table).read_text())), end="")
         return 0
@@ -119,9 +145,10 @@ def main() -> int:
                 elif runner == "sitl":
                     r = run_sitl(policy, layout, args.episodes, args.seed)
                 else:
-                    r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup)
+                    fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
+                    r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None)
                 r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
-                entry[runner] = r
+                entry[runner + ("-tuned" if runner == "ardupilot" and args.firmware_param else "")] = r
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 out.parent.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps(data, indent=2))
