@@ -192,7 +192,7 @@ def seg(**kw):
              truncated=np.zeros(T, bool), next_obs=np.zeros((T, 34), np.float32), policy_version=0, stage=1)
     d.update(kw); return Segment(**d)
 good = encode_segment("t", "evil", seg())
-bad = [b"\xc1garbage", good[: len(good) // 2], b"\x00" * (17 * 1024 * 1024)]
+bad = [b"\xc1garbage", good[: len(good) // 2], b"\x00" * (16 * 1024 * 1024 + 1024)]  # over our cap, under zenoh's
 obj = msgpack.unpackb(good[16:], raw=False)
 obj["arrays"] = dict(obj.get("arrays", {{}}))
 def mutate(fn):
