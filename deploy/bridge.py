@@ -115,13 +115,16 @@ class VehicleSide:
     last_text: str = ""
     frame_offset: tuple[float, float, float, float] | None = None  # x, y, z, yaw: autopilot local -> mine
     seen_ids: set[int] | None = None  # message ids heard from the autopilot itself (component 1)
+    arm_refused_since: float | None = None  # wall time of the first refused arming since the last success
+    reboots: int = 0
 
 
 class FlightBridge:
     def __init__(self, policy_dir: str | Path, uav: str, ugv: str | None = None, signing_key: bytes | None = None,
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
                  lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
-                 uav_sensors: str | None = None, tilt_guard: bool | None = None) -> None:
+                 uav_sensors: str | None = None, tilt_guard: bool | None = None,
+                 reboot_stuck_s: float | None = None) -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -141,6 +144,9 @@ class FlightBridge:
         self.sensor_link = UdpLink(uav_sensors) if uav_sensors else None
         # None: keep the training vehicle's tilt limit for autopilots that do not (ArduPilot), not for PX4
         self.tilt_guard_mode = tilt_guard
+        # simulation only: reboot an ArduPilot that has refused to arm this long (its EKF after a
+        # crash); never set against a real vehicle
+        self.reboot_stuck_s = reboot_stuck_s
         self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]), lookahead_s=0.15)
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
@@ -246,6 +252,9 @@ class FlightBridge:
         elif t == "COMMAND_ACK":
             if m.command == px4.CMD_ARM_DISARM and m.result == px4.ACCEPTED and side.sending:
                 side.armed = True  # the bridge only ever asks to arm
+                side.arm_refused_since = None
+            elif m.command == px4.CMD_ARM_DISARM and side.arm_refused_since is None:
+                side.arm_refused_since = time.monotonic()
             if m.command == px4.CMD_DO_SET_MODE and side.profile is not None:
                 if m.result == px4.ACCEPTED and side.requested_mode == side.profile.fly_mode and side.sending:
                     side.offboard_done = True
@@ -396,6 +405,15 @@ class FlightBridge:
                 and time.monotonic() - side.last_request > 4 * RETRY_S:
             side.offboard_done = False  # fell out before the start (e.g. a failsafe while waiting): ask again
         if prof.mode_before_arm:
+            if (self.reboot_stuck_s is not None and side.arm_refused_since is not None and not side.armed
+                    and time.monotonic() - side.arm_refused_since > self.reboot_stuck_s):
+                self.log(f"[bridge] {side.name}: arming refused for {self.reboot_stuck_s:g} s: rebooting the autopilot")
+                self._command(side, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
+                side.reboots += 1
+                side.arm_refused_since, side.params_ok, side.param_attempts, side.seen_ids = None, False, 0, None
+                side.offboard_done, side.mode = False, -1
+                side.last_request = time.monotonic() + 5.0  # let it boot
+                return
             if not side.offboard_done:
                 self._request_mode(side, prof.fly_mode)
             elif not side.armed:
@@ -468,6 +486,7 @@ class FlightBridge:
                 "refused": {a: dict(s.reader.rejected) for a, s in self.sides.items()},
                 "unknown_ranges": dict(self.uav_obs.counts + self.ugv_obs.counts),
                 "tilt_guard_limited": self.tilt_guard.limited,
+                "autopilot_reboots": {a: s.reboots for a, s in self.sides.items()},
                 "provenance": self.manifest.get("provenance", {}), "results": self.results}
 
     def close(self) -> None:

@@ -65,7 +65,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     sitl.start()
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
                           uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
-                          stale_s=2.0, lost_s=10.0, tilt_guard=tilt_guard)
+                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0)
     try:
         summary = bridge.run()
     finally:

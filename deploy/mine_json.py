@@ -340,7 +340,11 @@ class MineJSONWorld:
                 self.sock.sendto(self._reply(), addr)
                 continue
             if count < self.last_frame_count:
+                # SITL rebooted: its EKF will take its origin where the vehicle is reported now, so
+                # the map restarts there at (0, 0, 0) (no estimator has seen the old frame)
                 self.counts["sitl_restarted"] += 1
+                q = self.quad
+                self.map.place((q.x, q.y, q.z, q.yaw), (0.0, 0.0, 0.0, q.yaw + self.map.yaw))
             self.last_frame_count = count
             dt = min(max(1.0 / rate, 1.0 / 4000.0), 0.02)
             self.last_pwm = pwm
