@@ -56,7 +56,12 @@ class ZenohConfig:
     connect_timeout_ms: int | None = None       # zenoh "connect/timeout_ms" (-1: forever)
     connect_exit_on_failure: bool | None = None  # zenoh "connect/exit_on_failure"
     lease_ms: int | None = None                 # zenoh "transport/link/tx/lease"
-    shared_memory: bool | None = None           # zenoh "transport/shared_memory/enabled"
+    # Off: zenoh 1.10.2's shared-memory transport optimisation (on by default: messages over 3 KB
+    # between peers on one host go through a 16 MiB pool of the sender) leaves ~20 MB in the
+    # receiver for every sender session that published, never freed when the sender goes: the
+    # learner grew by ~20 MB per actor restart (the soaks' MB/min). Measured in docs/distributed.md
+    # ("Memory over time"); experiments/zenoh_session_churn.py. None: zenoh's default.
+    shared_memory: bool | None = False          # zenoh "transport/shared_memory/enabled"
     # How long a BLOCK put may wait for room before zenoh closes the whole transport (its
     # default, 5 s, is shorter than a busy learner's pause on 2 cores: the 30-minute soak saw
     # actors' sessions closed and reopened, and what their queues and sockets held lost).
