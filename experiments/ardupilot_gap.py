@@ -74,8 +74,9 @@ def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: 
 
 
 def table(data: dict) -> str:
-    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) "
-            "| ArduCopter, rate loop tuned |", "|---|---|---|---|---|---|---|---|"]
+    tuned = any("ardupilot-tuned" in e for e in data["runs"].values())
+    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |"
+            + (" ArduCopter, rate loop tuned |" if tuned else ""), "|---|---|---|---|---|---|---|" + ("---|" if tuned else "")]
     for key in sorted(data["runs"]):
         e = data["runs"][key]
         model, layout = key.split("/")
@@ -85,7 +86,7 @@ def table(data: dict) -> str:
             gap = f"{100 * (e['eval']['success_rate'] - e['ardupilot']['success_rate']):+.0f} points"
         n = (e.get("ardupilot") or e.get("sitl") or e.get("eval") or {}).get("episodes", "-")
         rows.append(f"| {model} | {layout} | {n} | {pct(e.get('eval'))} | {pct(e.get('sitl'))} | "
-                    f"{pct(e.get('ardupilot'))} | {gap} | {pct(e.get('ardupilot-tuned'))} |")
+                    f"{pct(e.get('ardupilot'))} | {gap} |" + (f" {pct(e.get('ardupilot-tuned'))} |" if tuned else ""))
     return "\n".join(rows) + "\n"
 
 
