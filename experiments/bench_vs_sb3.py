@@ -70,30 +70,14 @@ def _make_env(layout: str, seed: int) -> Callable[[], Any]:
 # ------------------------------------------------------------------------------------------ evaluation
 def evaluate(act: Callable[[np.ndarray], np.ndarray], layout: str, episodes: int, seed: int,
              batch: int = 20) -> dict[str, float]:
-    """Deterministic arrival rate over ``episodes`` seeded episodes of the wrapper, ``batch`` at a time."""
-    from minesar.sim.gym_uav import UAVSearchEnv
-    from minesar.stats import wilson_interval
-    arrived = 0
-    done = 0
-    while done < episodes:
-        k = min(batch, episodes - done)
-        envs = [UAVSearchEnv(layout) for _ in range(k)]
-        obs = np.stack([e.reset(seed=seed + done + i)[0] for i, e in enumerate(envs)])
-        live = list(range(k))
-        while live:
-            a = act(obs[live])
-            nxt = []
-            for j, i in enumerate(live):
-                o, _, term, trunc, info = envs[i].step(a[j])
-                obs[i] = o
-                if term or trunc:
-                    arrived += bool(info["arrived"])
-                else:
-                    nxt.append(i)
-            live = nxt
-        done += k
-    lo, hi = wilson_interval(arrived, episodes)
-    return {"arrival": arrived / episodes, "lo": lo, "hi": hi, "episodes": episodes}
+    """Deterministic arrival over ``episodes`` seeded stage-1 episodes, ``batch`` in lockstep,
+    through the harness every method uses (`minesar.eval.run_episodes`)."""
+    from minesar.eval import FunctionPolicy, run_episodes, summarize
+    from minesar.sim.env_config import EnvConfig
+    s = summarize(run_episodes({"uav": FunctionPolicy(act)}, EnvConfig(layout=layout).validate(), 1,
+                               [seed + i for i in range(episodes)], lockstep=batch))
+    lo, hi = s["ci95"]  # stage 1: success is the UAV's arrival
+    return {"arrival": s["uav_arrival_rate"], "lo": lo, "hi": hi, "episodes": episodes}
 
 
 # ------------------------------------------------------------------------------------------ SB3

@@ -197,36 +197,16 @@ def _load_actor(run: Path):
 
 
 def _eval_chunk(job: tuple[str, str, list[int], int]) -> list[dict[str, Any]]:
+    """One worker's episodes, through the harness every method uses (`minesar.eval.run_episodes`)."""
     run, layout, seeds, lockstep = job
-    from minesar.sim.gym_uav import UAVSearchEnv
-    act = _load_actor(Path(run))
-    queue = list(seeds)
-    envs = [UAVSearchEnv(layout) for _ in range(min(lockstep, len(queue)))]
-    obs = [e.reset(seed=queue.pop(0))[0] for e in envs]
-    live = list(range(len(envs)))
-    out: list[dict[str, Any]] = []
-    while live:
-        acts = act(np.stack([obs[i] for i in live]))
-        nxt = []
-        for j, i in enumerate(live):
-            o, _, term, trunc, info = envs[i].step(acts[j])
-            obs[i] = o
-            if not (term or trunc):
-                nxt.append(i)
-                continue
-            e = envs[i].env
-            out.append({"arrived": bool(info["arrived"]), "collided": bool(info["collided"]),
-                        "timeout": bool(info["timeout"]), "time_s": e.t * e.dt, "ret": float(info["episode_return"])})
-            if queue:
-                obs[i] = envs[i].reset(seed=queue.pop(0))[0]
-                nxt.append(i)
-        live = nxt
-    return out
+    from minesar.eval import FunctionPolicy, run_episodes
+    from minesar.sim.env_config import EnvConfig
+    return run_episodes({"uav": FunctionPolicy(_load_actor(Path(run)))}, EnvConfig(layout=layout).validate(), 1,
+                        seeds, lockstep)
 
 
 def evaluate(run: Path, layout: str, episodes: int, workers: int, seed: int) -> dict[str, Any]:
     """The dict ``minesar.eval.evaluate`` returns, for a SAC run on the stage-1 task."""
-    from minesar.stats import wilson_interval
     seeds = [seed + i for i in range(episodes)]
     jobs = [(str(run), layout, seeds[i::workers], 16) for i in range(workers) if seeds[i::workers]]
     t = time.perf_counter()
@@ -235,14 +215,10 @@ def evaluate(run: Path, layout: str, episodes: int, workers: int, seed: int) -> 
             res = [r for part in pool.map(_eval_chunk, jobs) for r in part]
     else:
         res = [r for job in jobs for r in _eval_chunk(job)]
-    n = len(res)
-    k = sum(r["arrived"] for r in res)
-    lo, hi = wilson_interval(k, n)
-    return {"checkpoint": str(run / MODEL_FILE), "layout": layout, "stage": 1, "episodes": n, "seed": seed,
-            "success_rate": k / n, "ci95": [lo, hi], "uav_arrival_rate": k / n,
-            "collision_rate": sum(r["collided"] for r in res) / n, "timeout_rate": sum(r["timeout"] for r in res) / n,
-            "mean_episode_s": float(np.mean([r["time_s"] for r in res])),
-            "mean_uav_return": float(np.mean([r["ret"] for r in res])), "wall_s": time.perf_counter() - t,
+    from minesar.eval import summarize
+    # stage 1: the task is the UAV's, so success is its arrival
+    return {"checkpoint": str(run / MODEL_FILE), "layout": layout, "stage": 1, "seed": seed, **summarize(res),
+            "wall_s": time.perf_counter() - t,
             "algo": "sac"}
 
 

@@ -17,7 +17,7 @@ import multiprocessing as mp
 import sys
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
@@ -140,6 +140,18 @@ def run_episodes(policies: dict[str, Policy], env: EnvConfig, stage: int, seeds:
                 still.append(i)
         active = still
     return out
+
+
+class FunctionPolicy:
+    """A baseline's batched ``act(obs) -> actions`` (SB3's SAC or PPO) where the harness takes a
+    `Policy`, so every method is evaluated by the same loop. Its actions are its own choice:
+    ``deterministic`` is the caller's to honour when it builds ``act``."""
+
+    def __init__(self, act: Callable[[np.ndarray], np.ndarray]) -> None:
+        self._act = act
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:  # noqa: ARG002
+        return self._act(obs)
 
 
 def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:

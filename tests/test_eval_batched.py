@@ -53,3 +53,19 @@ def test_batched_eval_equals_one_episode_at_a_time(tmp_path):
     assert got == want
     lengths = {w[3] for w in want}
     assert len(lengths) > 1, lengths   # episodes of varied length, so envs retire and refill out of step
+
+
+def test_a_baselines_act_function_goes_through_the_same_loop(tmp_path):
+    """SB3's SAC and PPO are evaluated as `FunctionPolicy`: the same loop, the same episodes."""
+    from experiments.bench_vs_sb3 import evaluate as sb3_evaluate
+    from minesar.eval import FunctionPolicy, summarize
+    path = hovering_checkpoint(tmp_path)
+    policies, _ = load_agents(path)
+    seeds = [3, 4, 5, 6, 7]
+    own = run_episodes({"uav": policies["uav"]}, EnvConfig(), 1, seeds, lockstep=2)
+    wrapped = run_episodes({"uav": FunctionPolicy(lambda o: policies["uav"].act(o, deterministic=True))},
+                           EnvConfig(), 1, seeds, lockstep=2)
+    assert sorted(map(str, own)) == sorted(map(str, wrapped))
+    s = summarize(wrapped)
+    got = sb3_evaluate(lambda o: policies["uav"].act(o, deterministic=True), "original", 5, 3, batch=2)
+    assert got["arrival"] == s["uav_arrival_rate"] and got["episodes"] == 5
