@@ -27,7 +27,10 @@ VARIANTS: tuple[Variant, ...] = (
             {"agents.uav.curiosity_enabled": False, "agents.ugv.curiosity_enabled": False}, (0, 1, 2)),
     # ablations: the recipe with one change taken back
     Variant("paper-gate", "recipe, Algorithm 1's gate of 50 windows", {"stage.count": 50}, tuple(range(5))),
-    Variant("paper-ranges", "recipe, the first jitter ranges", {"env.ranges": {}}, tuple(range(5))),
+    Variant("wide-ranges", "recipe, wider obstacle and start ranges (the first recipe)",
+            {"env.ranges": {"pillars": [3, 8], "rocks": [2, 8], "victim_distance_jitter": 2.5,
+                            "uav_start_box": [[2.0, 5.0], [-3.0, 3.0], [1.2, 2.8]],
+                            "ugv_start_box": [[1.0, 3.0], [-3.0, 3.0]]}}, tuple(range(5))),
     Variant("paper-schedule", "recipe, schedules over the paper's 1e7 steps",
             {"max_steps": 10_000_000}, tuple(range(5))),
 )

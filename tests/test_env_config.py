@@ -44,7 +44,8 @@ def test_the_ranges_reach_the_generator_every_episode():
 
 def test_config_yaml_records_the_env_and_reads_back_equal(tmp_path):
     cfg = load_config("configs/recipe.yaml")
-    assert cfg.env.randomize == "obstacles" and cfg.env.ranges["pillars"] == [3, 8]
+    assert cfg.env.randomize == "obstacles" and cfg.env.ranges == {}
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(ranges={"pillars": [3, 8], "rocks": [2, 8]}))
     save_config(cfg, tmp_path / "config.yaml", provenance={"env": cfg.env.provenance()})
     again = load_config(tmp_path / "config.yaml")
     assert again == cfg and again.env == cfg.env
@@ -63,11 +64,15 @@ def test_the_wire_form_carries_the_geometry_so_a_missing_file_does_not_matter(tm
     assert got.load_layout().tunnel_width == 10.0 and got.randomize == "obstacles"
 
 
-def test_learner_flags_override_the_configs_env_and_a_new_randomiser_drops_the_old_ranges():
+def test_learner_flags_override_the_configs_env_and_a_new_randomiser_drops_the_old_ranges(tmp_path):
     p = build_parser()
     cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml"]))
-    assert cfg.env.randomize == "obstacles" and cfg.env.ranges
-    cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml", "--randomize-mine", "--randomize-vehicle"]))
+    assert cfg.env.randomize == "obstacles"
+    wide = tmp_path / "wide.yaml"
+    wide.write_text("env: {randomize: obstacles, ranges: {pillars: [3, 8]}}\n")
+    cfg = load_run_config(p.parse_args(["--config", str(wide)]))
+    assert cfg.env.ranges == {"pillars": [3, 8]}
+    cfg = load_run_config(p.parse_args(["--config", str(wide), "--randomize-mine", "--randomize-vehicle"]))
     assert cfg.env.randomize == "mine" and cfg.env.ranges == {} and cfg.env.randomize_vehicle
     cfg = load_run_config(p.parse_args(["--config", "configs/recipe.yaml", "--layout", "complex", "--no-randomize"]))
     assert cfg.env.layout == "complex" and cfg.env.randomize == "none"

@@ -36,9 +36,9 @@ def test_overrides_set_dotted_keys_without_touching_the_recipe():
     base = {"stage": {"count": 20, "window": 10000}, "env": {"randomize": "obstacles", "ranges": {"pillars": [3, 8]}}}
     out = apply_overrides(base, by_name("paper-gate").overrides)
     assert out["stage"] == {"count": 50, "window": 10000} and base["stage"]["count"] == 20
-    assert apply_overrides(base, by_name("paper-ranges").overrides)["env"]["ranges"] == {}
+    assert apply_overrides(base, by_name("wide-ranges").overrides)["env"]["ranges"]["pillars"] == [3, 8]
     assert len(by_name("recipe").seeds) == 10 and len(by_name("no-icm").seeds) >= 3
-    assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name.startswith("paper-"))
+    assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name not in ("recipe", "no-icm"))
 
 
 def result(seed, original, complex_, good_wall=400.0, load=1.5, variant="recipe"):

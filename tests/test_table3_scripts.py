@@ -171,5 +171,5 @@ def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
     assert len(res.evals) >= 60 and len(res.runs) >= 16
     readme = (root / "README.md").read_text()
     i, j = readme.index(table3.BEGIN), readme.index(table3.END) + len(table3.END)
-    assert readme[i:j] == table3.readme_block(res)
+    assert readme[i:j] == table3.readme_block(res, table3.load_recipe(root / "docs" / "results" / "recipe"))
     assert (root / "docs" / "results" / "table3" / "table3.md").read_text() == table3.table3_markdown(res, "docs/results/table3")

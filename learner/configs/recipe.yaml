@@ -8,19 +8,15 @@
 # paper's 1e7 schedule (paper-protocol-v2 vs v1: complex 88.8 % vs 70.0 %, docs/results/generalisation/README.md)
 max_steps: 3000000
 
-# the paper's protocol: train on the original geometry only, with obstacles, victim distance and
-# start poses redrawn every episode; complex is never trained on. Ours: wider ranges than the
-# first jitter (2-6 pillars and rocks, starts within +-2 m, victim +-1.5 m), so the UAV meets more
-# obstacle arrangements and start offsets of the one geometry it trains in.
+# the paper's protocol: train on the original geometry only, with obstacles (2-6 pillars and 2-6
+# rocks), victim distance (+-1.5 m) and start poses (+-2 m, UAV altitude 1.6-2.4 m) redrawn every
+# episode (minesar.sim.layout.jitter_layout's ranges); complex is never trained on. Wider ranges
+# (3-8 pillars, 2-8 rocks, +-3 m starts, +-2.5 m victim) were the first recipe: on seeds 0 and 2
+# they did worse on complex (47.5 % and 35.8 % against 88.8 % and 46.8 %; docs/learning.md), so
+# they are an ablation variant now (experiments/recipe_plan.py "wide-ranges"), not the default.
 env:
   layout: original
   randomize: obstacles
-  ranges:
-    pillars: [3, 8]
-    rocks: [2, 8]
-    victim_distance_jitter: 2.5
-    uav_start_box: [[2.0, 5.0], [-3.0, 3.0], [1.2, 2.8]]   # x, y, altitude (m)
-    ugv_start_box: [[1.0, 3.0], [-3.0, 3.0]]               # x, y (m)
   randomize_vehicle: false
 
 stage:
