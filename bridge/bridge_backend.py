@@ -30,7 +30,7 @@ from setuptools import build_meta as _setuptools
 HERE = Path(__file__).resolve().parent
 ENTRY = "deploy/fly.py"
 PROJECT = ("deploy", "minesar", "learner", "actors", "experiments")  # the repository's top-level packages
-ALLOWED = ("numpy", "onnxruntime", "pymavlink")  # = [project] dependencies (tests/test_bridge_install.py)
+ALLOWED = ("numpy", "onnxruntime", "pymavlink")  # = [project] dependencies (tests/deploy/test_bridge_install.py)
 OWN_FILES = ("pyproject.toml", "README.md", "bridge_backend.py")
 
 

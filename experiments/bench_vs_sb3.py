@@ -19,7 +19,7 @@ episodes of the Gymnasium wrapper (``minesar.sim.gym_uav.UAVSearchEnv``):
 - MineSAR over Zenoh: ``python -m learner --listen ...`` + ``python -m actors`` on loopback.
 
 MineSAR's collectors step ``MineEnv(stage=1)``, which the wrapper wraps with identical
-transitions (tests/test_gym_uav.py). Printed per system: env steps/s over the whole budget
+transitions (tests/sim/test_gym_uav.py). Printed per system: env steps/s over the whole budget
 (startup included), time to 80 % training arrival (arrival rate of the episodes finished in
 one 4096-step window), final deterministic arrival over ``--eval-episodes`` with a 95 %
 Wilson interval, and the ratios against SB3 from this run. Load from other processes slows

@@ -39,7 +39,7 @@ from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents
 # Adam as one fused kernel per step instead of several ops per parameter tensor: the same
-# update rule to float rounding (tests/test_fast_update.py), fewer passes over the weights.
+# update rule to float rounding (tests/learner/test_fast_update.py), fewer passes over the weights.
 FUSED_ADAM = True
 ADAM_EPS = 1e-5        # CleanRL; ML-Agents uses torch's default 1e-8 (no difference that matters)
 

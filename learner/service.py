@@ -371,7 +371,7 @@ class LearnerService:
         t0 = time.monotonic()
         try:
             # DROP where a subscriber's queue is full: one frozen subscriber held every weights put for
-            # up to block_close_after_ms (60 s) and stopped training (tests/test_hostile_peer.py); an
+            # up to block_close_after_ms (60 s) and stopped training (tests/learner/test_hostile_peer.py); an
             # actor that missed a message gets the next one or queries (actors/actor.py)
             self.weights_pub = declare_publisher(session, weights_key(self.run_id), latest_only=True)
             self._publish_weights()

@@ -27,14 +27,14 @@ mkdir -p "$OUT"
 
 # module -> "file | source paths | tests | mutant-name filter (empty: all of the file's)"
 declare -A SPEC=(
-    [env]="minesar/sim/env.py|minesar|tests/test_sim_env.py tests/test_episode_rules.py tests/test_env_contract.py tests/test_sim_sensors.py|"
-    [rewards]="minesar/sim/rewards.py|minesar|tests/test_sim_rewards.py|"
-    [stage]="learner/stage.py|minesar learner|tests/test_stage_controller.py tests/test_algorithm1_core.py|"
-    [gae]="learner/gae.py|minesar learner|tests/test_ppo_gae.py|"
-    [ppo_loss]="learner/ppo.py|minesar learner|tests/test_ppo_loss.py|learner.ppo.x_clipped_surrogate_loss__mutmut_* learner.ppo.x_clipped_value_loss__mutmut_*"
-    [messages]="minesar/wire/messages.py|minesar|tests/test_wire_messages.py|"
-    [commands]="minesar/mavlink/commands.py|minesar|tests/test_mavlink_commands.py|"
-    [security]="minesar/wire/security.py|minesar|tests/test_wire_security.py tests/test_authorization.py::test_no_actor_may_declare_a_queryable_or_reply tests/test_authorization.py::test_dictionary_users_and_actor_ids|"
+    [env]="minesar/sim/env.py|minesar|tests/sim/test_sim_env.py tests/sim/test_episode_rules.py tests/sim/test_env_contract.py tests/sim/test_sim_sensors.py|"
+    [rewards]="minesar/sim/rewards.py|minesar|tests/sim/test_sim_rewards.py|"
+    [stage]="learner/stage.py|minesar learner|tests/learner/test_stage_controller.py tests/learner/test_algorithm1_core.py|"
+    [gae]="learner/gae.py|minesar learner|tests/learner/test_ppo_gae.py|"
+    [ppo_loss]="learner/ppo.py|minesar learner|tests/learner/test_ppo_loss.py|learner.ppo.x_clipped_surrogate_loss__mutmut_* learner.ppo.x_clipped_value_loss__mutmut_*"
+    [messages]="minesar/wire/messages.py|minesar|tests/wire/test_wire_messages.py|"
+    [commands]="minesar/mavlink/commands.py|minesar|tests/mavlink/test_mavlink_commands.py|"
+    [security]="minesar/wire/security.py|minesar|tests/wire/test_wire_security.py tests/wire/test_authorization.py::test_no_actor_may_declare_a_queryable_or_reply tests/wire/test_authorization.py::test_dictionary_users_and_actor_ids|"
 )
 MODULES=("$@")
 [ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security)

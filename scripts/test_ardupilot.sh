@@ -10,6 +10,6 @@ source "$ROOT/scripts/setup_env.sh"
 cd "$ROOT"
 T0=$(date +%s)
 # -rs: a skip would say why; the firmware is built now, so none is expected
-"$ROOT/.venv/bin/python" -m pytest -q -rs tests/test_deploy_ardupilot_sitl.py tests/test_deploy_ardupilot_bridge.py \
-    tests/test_deploy_mine_json.py tests/test_deploy_gcs.py "$@"
+"$ROOT/.venv/bin/python" -m pytest -q -rs tests/deploy/test_deploy_ardupilot_sitl.py tests/deploy/test_deploy_ardupilot_bridge.py \
+    tests/deploy/test_deploy_mine_json.py tests/deploy/test_deploy_gcs.py "$@"
 echo "[test_ardupilot] $(( $(date +%s) - T0 )) s"

@@ -288,7 +288,7 @@ def test_wrong_credentials_are_refused_and_actors_are_confined_to_their_keys(sys
 
 @pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI for test certificates")
 def test_mtls_from_the_command_line(system, tmp_path):
-    from test_zenoh_session import _make_pki
+    from tests.wire.test_zenoh_session import _make_pki
     pki = _make_pki(tmp_path)
     server = tmp_path / "server-tls.yaml"
     server.write_text(f"root_ca: {pki['ca.pem']}\ncert: {pki['server.pem']}\nkey: {pki['server.key']}\nmtls: true\n")

@@ -198,7 +198,7 @@ def declare_publisher(session: zenoh.Session, key: str, reliable: bool = True, *
     if priority is not None:
         kw["priority"] = priority
     # put copies the payload into zenoh's memory before it returns (zenoh-python's ZBytes from
-    # bytes; tests/test_zenoh_backpressure.py), so nothing needs to keep the bytes alive after it
+    # bytes; tests/wire/test_zenoh_backpressure.py), so nothing needs to keep the bytes alive after it
     return session.declare_publisher(key, **kw)
 
 

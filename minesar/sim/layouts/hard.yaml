@@ -2,7 +2,7 @@
 # instead of 2 m (the same as ablation-low-start.yaml, whose runs are in docs/results/stage1/README.md).
 # From the fork centre at 1.5 m no down beam reaches either victim place at any yaw, so the
 # UAV cannot tell the victim's branch from there: it has to climb or fly into a branch
-# (exploration). minesar.sim.visibility checks this; tests/test_hard_worlds.py asserts it.
+# (exploration). minesar.sim.visibility checks this; tests/sim/test_hard_worlds.py asserts it.
 name: hard
 tunnel_length: 30.0
 tunnel_width: 8.0

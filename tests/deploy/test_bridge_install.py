@@ -26,7 +26,7 @@ pytest.importorskip("onnxruntime")  # the export's parity gate (this venv)
 
 from deploy.link import free_udp_ports  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BRIDGE = ROOT / "bridge"
 WHEELHOUSE = Path(os.environ.get("MINESAR_BRIDGE_WHEELHOUSE", Path.home() / ".cache" / "minesar" / "wheels" / "bridge"))
 NOT_ON_A_COMPANION = ("torch", "pymunk", "eclipse-zenoh", "pettingzoo", "gymnasium", "msgpack", "pyyaml", "matplotlib")

@@ -15,7 +15,7 @@ from deploy.export import export, verify  # noqa: E402
 from deploy.manifest import ManifestError, load_manifest  # noqa: E402
 from minesar.sim.spec import OBS_DIM, OBS_SLICES  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "mine-v1"
 
 

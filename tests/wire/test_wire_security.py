@@ -1,7 +1,7 @@
 """minesar.wire.security without sessions: the access-control document the learner hands Zenoh,
 exactly, and every refusal of the --auth and --tls files with its message. The end-to-end
 behaviour of the same rules (forgeries refused by a real learner session, an ACL-off control):
-tests/test_authorization.py."""
+tests/wire/test_authorization.py."""
 from __future__ import annotations
 
 import pytest

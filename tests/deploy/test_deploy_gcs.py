@@ -27,7 +27,7 @@ from deploy.params import encode_int32
 from deploy.vehicle import Vehicle
 from minesar.mavlink import CommandEncoder, FrameReader, FrameWriter, RateThrustCommand
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class Client:

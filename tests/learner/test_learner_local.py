@@ -86,7 +86,7 @@ def test_sigint_writes_a_final_checkpoint_and_resume_continues(tmp_path):
 
     from learner.checkpoint import load_checkpoint
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text("agents:\n  uav: {buffer_size: 256, batch_size: 128, num_epoch: 1, time_horizon: 32, hidden_units: 32}\n"
                    "  ugv: {buffer_size: 256, batch_size: 128, num_epoch: 1, time_horizon: 32, hidden_units: 32}\n")

@@ -166,7 +166,7 @@ def test_plot_table3_bands_and_figures(tmp_path):
 def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
     """README.md's Table III block and docs/results/table3/table3.md, regenerated from
     docs/results/table3/*.json by experiments.table3, are byte for byte what is committed."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     res = table3.load_results(root / "docs" / "results" / "table3")
     assert len(res.evals) >= 60 and len(res.runs) >= 16
     readme = (root / "README.md").read_text()

@@ -14,7 +14,7 @@ import yaml
 
 from learner.config import load_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = """
 max_steps: 100000000
 checkpoint_every: 1000

@@ -388,7 +388,7 @@ def test_actor_facing_a_flood_of_weights_keeps_one_good_message(caplog):
     from types import SimpleNamespace
 
     from actors.actor import Actor, ActorOptions
-    from tests.test_wire_messages import make_agents
+    from tests.wire.test_wire_messages import make_agents
     from minesar.wire import encode_weights
     from minesar.wire.messages import MAX_MESSAGE_BYTES
     good = encode_weights(RUN, 3, 1, make_agents())

@@ -22,7 +22,7 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
 from deploy.link import free_udp_ports  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def wait_for(pred, timeout_s: float, what: str):

@@ -22,7 +22,7 @@ from deploy.link import free_udp_ports  # noqa: E402
 from deploy.sitl import MineSITL  # noqa: E402
 from minesar.mavlink import FrameWriter  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(1, 33))
 
 

@@ -66,7 +66,7 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
 
     from experiments import models_table, ship_model
     from minesar.eval import load_agents
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     runs, models = tmp_path / "runs", tmp_path / "models"
     pol = runs / "recipe-s0" / "policies"
     pol.mkdir(parents=True)

@@ -6,7 +6,7 @@ import yaml
 
 from learner.config import config_to_dict, default_config, load_config, save_config
 
-PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
+PAPER = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
 
 
 def test_paper_yaml_is_the_paper_table():

@@ -18,7 +18,7 @@ from minesar.segment import EpisodeStat, Segment
 from minesar.sim.spec import OBS_DIM
 
 torch.set_num_threads(1)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def tiny(**kw):

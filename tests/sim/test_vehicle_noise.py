@@ -14,7 +14,7 @@ from minesar.sim.env import make_env
 from minesar.sim.spec import UAV_OBS_SLICES
 from minesar.sim.vehicle_noise import VehicleRandomization
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 ONLY_LATENCY = VehicleRandomization(0.0, 0.0, 0.0, (0.05, 0.05), 2)
 ONLY_MASS = VehicleRandomization(0.0, 0.0, 0.3, (0.05, 0.05), 0)
 ONLY_LIDAR = VehicleRandomization(0.2, 0.3, 0.0, (0.05, 0.05), 0)
