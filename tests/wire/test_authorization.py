@@ -64,13 +64,16 @@ def _actor(endpoint: str, cred_file: str, user: str, out, victim: str) -> None:
     s.put(f"minesar/{RUN}/stats/{user}-0", b"own")
     # what an actor must not do: publish weights, answer weights queries, speak as another actor
     s.put(f"minesar/{RUN}/weights", b"forged")
-    s.declare_queryable(f"minesar/{RUN}/weights", lambda q: q.reply(f"minesar/{RUN}/weights", b"forged"))
+    forged_q = s.declare_queryable(f"minesar/{RUN}/weights", lambda q: q.reply(f"minesar/{RUN}/weights", b"forged"))
     s.put(f"minesar/{RUN}/traj/uav/{victim}-0", b"forged")
     s.put(f"minesar/{RUN}/traj/ugv/{victim}", b"forged")
     s.put(f"minesar/{RUN}/stats/{victim}-0", b"forged")
     s.liveliness().declare_token(f"minesar/{RUN}/alive/{victim}-7")
     s.put(f"minesar/other/ctl", b"forged")
     time.sleep(1.5)
+    # its own queryable would answer its own query inside the session (no ACL is involved there,
+    # and zenoh may pick it first): gone before it reads what the learner serves
+    forged_q.undeclare()
     latest = get_latest(s, f"minesar/{RUN}/weights", timeout=3.0)
     out.put(("actor", user, repr((ok, latest, sorted(set(got))))))
     time.sleep(0.5)
