@@ -270,7 +270,8 @@ def table3_markdown(res: Results, results_dir: str) -> str:
 def recipe_caption(recipe: list[dict]) -> str:
     """The recipe rows' own protocol (they are not Table III's equal-budget runs)."""
     steps = [int(r["env_steps"]) for r in recipe if r.get("env_steps")]
-    span = f"{_steps(min(steps))}–{_steps(max(steps))}" if steps else "?"
+    span = "?" if not steps else (_steps(min(steps)) if _steps(min(steps)) == _steps(max(steps))
+                                  else f"{_steps(min(steps))}–{_steps(max(steps))}")
     return ("MineSAR recipe rows: `scripts/launch_local.sh` on learner/configs/recipe.yaml, the original geometry "
             f"with obstacles, victim distance and start poses redrawn every episode, {span} env steps per seed, "
             "no wall-clock cap (`docs/results/recipe/README.md`).")
