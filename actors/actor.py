@@ -61,6 +61,7 @@ class Actor:
         self.opts = opts
         self._make_collector = make_collector or self._collector
         self.col: Any = None   # built from the first weights message's env
+        self._env_seen: tuple[Any, Any] = (None, None)  # (the last env message, its EnvConfig)
         self.stop = threading.Event()
         self._lock = threading.Lock()
         self._pending: bytes | None = None
@@ -111,12 +112,15 @@ class Actor:
         flags = self.opts.env_flags
         if msg.env is None:
             return EnvConfig.from_dict(flags, where="actor flags")
+        if msg.env == self._env_seen[0]:
+            return self._env_seen[1]  # every weights message carries the same env: check it once
         env = EnvConfig.from_wire(msg.env)
         clash = env.conflicts(flags)
         if clash:
             raise EnvConflict(f"{self.opts.actor_id}: refused: this actor's env flags contradict the learner's run "
                               f"{msg.run_id!r}: {'; '.join(clash)}. The env travels with the run: start the actor "
                               f"without env flags (it takes the learner's), or restart the learner with that env")
+        self._env_seen = (msg.env, env)
         return env
 
     def _adopt(self) -> bool:

@@ -34,7 +34,7 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
-from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, load_layout, random_layout, random_mine
+from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, range_overrides, load_layout, random_layout, random_mine
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
@@ -46,10 +46,6 @@ from minesar.sim.world import MineWorld
 _RAD = math.pi / 180.0
 
 
-
-def _as_tuples(v: Any) -> Any:
-    """Lists (YAML, JSON, msgpack) back to the tuples the layout generators take."""
-    return tuple(_as_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 class _Hold:
     """The autopilot holds position this step (HOLD mode or failsafe): no motion, no new action."""
@@ -113,24 +109,12 @@ class MineEnv(ParallelEnv):
         self.ugv_params = ugv_params or UGVParams()
         self.command_scales = command_scales or CommandScales()
         self.use_mavlink = mavlink
-        if isinstance(randomize_layout, dict):  # range overrides for random_layout
-            unknown = set(randomize_layout) - set(LAYOUT_RANGES)
-            if unknown:
-                raise ValueError(f"randomize_layout: unknown ranges {sorted(unknown)}; known {sorted(LAYOUT_RANGES)}")
-            randomize_layout = {k: _as_tuples(v) for k, v in randomize_layout.items()}
-        self.randomize_layout = randomize_layout
-        if isinstance(randomize_obstacles, dict):  # range overrides for jitter_layout (a recipe's ranges)
-            unknown = set(randomize_obstacles) - set(JITTER_RANGES)
-            if unknown:
-                raise ValueError(f"randomize_obstacles: unknown ranges {sorted(unknown)}; known {sorted(JITTER_RANGES)}")
-            randomize_obstacles = {k: _as_tuples(v) for k, v in randomize_obstacles.items()}
-        self.randomize_obstacles = randomize_obstacles
-        if isinstance(randomize_mine, dict):  # range overrides for random_mine (experiments.dr_falloff)
-            unknown = set(randomize_mine) - set(MINE_RANGES)
-            if unknown:
-                raise ValueError(f"randomize_mine: unknown ranges {sorted(unknown)}; known {sorted(MINE_RANGES)}")
-            randomize_mine = {k: tuple(v) for k, v in randomize_mine.items()}
-        self.randomize_mine = randomize_mine
+        # dicts are range overrides of the generator (a recipe's ranges, experiments.dr_falloff's)
+        self.randomize_layout, self.randomize_obstacles, self.randomize_mine = (
+            range_overrides(name, value, known) if isinstance(value, dict) else value
+            for name, value, known in (("randomize_layout", randomize_layout, LAYOUT_RANGES),
+                                       ("randomize_obstacles", randomize_obstacles, JITTER_RANGES),
+                                       ("randomize_mine", randomize_mine, MINE_RANGES)))
         if sum(map(bool, (randomize_layout, randomize_obstacles, randomize_mine))) > 1:
             raise ValueError("randomize_layout, randomize_obstacles and randomize_mine: choose one")
         if isinstance(vehicle_randomization, dict):

@@ -125,7 +125,7 @@ class EnvConfig:
     def _draw(self, seed: int, base: Any) -> Any:
         from minesar.sim import layout as L
         fn = {"obstacles": L.jitter_layout, "layout": L.random_layout, "mine": L.random_mine}[self.randomize]
-        return fn(seed, base, **{k: _tuples(v) for k, v in self.ranges.items()})
+        return fn(seed, base, **{k: L.as_tuples(v) for k, v in self.ranges.items()})
 
     def replace(self, **changes: Any) -> "EnvConfig":
         """A copy with ``changes``, validated (the layout spec is dropped if the layout changes)."""
@@ -218,6 +218,3 @@ class EnvConfig:
         return [f"{k}={_plain(v)!r} (the learner's run: {mine[k]!r})" for k, v in given.items()
                 if k in mine and k != "layout_spec" and _plain(v) != mine[k]]
 
-
-def _tuples(v: Any) -> Any:
-    return tuple(_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v

@@ -453,6 +453,20 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
 
 
 
+def as_tuples(v: Any) -> Any:
+    """Lists (YAML, JSON, msgpack) back to the tuples the generators take, recursively."""
+    return tuple(as_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
+def range_overrides(name: str, ranges: dict[str, Any], known: dict[str, Any]) -> dict[str, Any]:
+    """``ranges`` checked against a generator's ``known`` keyword ranges and made tuples;
+    ValueError naming ``name`` and the unknown keys otherwise."""
+    unknown = set(ranges) - set(known)
+    if unknown:
+        raise ValueError(f"{name}: unknown ranges {sorted(unknown)}; known {sorted(known)}")
+    return {k: as_tuples(v) for k, v in ranges.items()}
+
+
 # random_layout's keyword ranges and their defaults
 LAYOUT_RANGES: dict[str, Any] = {n: prm.default for n, prm in inspect.signature(random_layout).parameters.items()
                                  if prm.kind is inspect.Parameter.KEYWORD_ONLY}
