@@ -107,4 +107,8 @@ def test_sigint_writes_a_final_checkpoint_and_resume_continues(tmp_path):
     p = subprocess.Popen(args + ["--resume", "--max-steps", str(done + 512)], cwd=root)
     assert p.wait(timeout=120) == 0
     lines = [json.loads(x) for x in metrics.read_text().splitlines()]
-    assert len(lines) > n_lines and lines[n_lines]["version"] == n_lines + 1 and lines[-1]["env_steps"] >= done + 512
+    assert len(lines) > n_lines and lines[n_lines]["version"] == n_lines + 1 and lines[-1]["env_steps"] > done
+    # The step budget is counted in collected steps; the last update may lie up to one buffer before it,
+    # so the budget is checked on the final checkpoint, not on the last metrics line.
+    ck = load_checkpoint(tmp_path / "runs" / "sig" / "checkpoints" / "latest.pt")
+    assert ck["counters"]["env_steps"] >= done + 512 and ck["counters"]["updates"] == len(lines)
