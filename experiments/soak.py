@@ -1,7 +1,7 @@
 """Soak: launch_local.sh for a long while under faults, then a report (run by scripts/soak.sh).
 
     python -m experiments.soak [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2]
-                           [--envs-per-actor 8] [--run-id NAME] [--port 7467]
+                           [--envs-per-actor 8] [--config FILE] [--single-stage] [--run-id NAME] [--port 7467]
 
 Faults, on a schedule from the start:
 - every --kill-every minutes one actor process is SIGKILLed (the supervisor restarts it);
@@ -97,6 +97,8 @@ def launch(args: argparse.Namespace, log: Path, resume: bool) -> subprocess.Pope
            str(args.envs_per_actor), "--run-id", args.run_id, "--listen", f"tcp/127.0.0.1:{args.port}"]
     if args.config:
         cmd += ["--config", args.config]
+    if args.single_stage:
+        cmd.append("--single-stage")
     if resume:
         cmd.append("--resume")
     env = dict(os.environ, MINESAR_FAULT_INJECTION="1")
@@ -133,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-actor-slope", type=float, default=0.2,
                     help="MB/min an actor may grow after warm-up, mean per process (default: %(default)s)")
     ap.add_argument("--flood-at", type=float, default=5.0, help="minute of the one flood (0: none; default: %(default)s)")
+    ap.add_argument("--single-stage", action="store_true",
+                    help="train both agents from the start, so that each learner's window after its warm-up is "
+                         "stage 2's steady state (the UGV's first update is a one-time allocation step)")
     ap.add_argument("--flood-ids", type=int, default=600, help="unknown actor ids of the flood (default: %(default)s)")
     ap.add_argument("--flood-per-id", type=int, default=4, help="1 MiB payloads per id (default: %(default)s)")
     args = ap.parse_args(argv)

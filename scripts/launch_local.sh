@@ -5,7 +5,7 @@
 #                           [--layout L] [--randomize-obstacles|--randomize-layout|--randomize-mine|--no-randomize]
 #                           [--randomize-vehicle] [--run-id NAME] [--listen ENDPOINT] [--resume]
 #                           [--max-steps N] [--max-minutes M] [--eval-every-steps N] [--no-curiosity]
-#                           [--auth DICT_FILE --actor-auth CRED_FILE] [--tls TLS.yaml]
+#                           [--single-stage] [--auth DICT_FILE --actor-auth CRED_FILE] [--tls TLS.yaml]
 #
 # With no options it trains the MineSAR recipe (configs/recipe.yaml: the original geometry with
 # obstacles, victim distance and start poses redrawn every episode; 3 M env steps), seed 0.
@@ -23,7 +23,7 @@ CONFIG="$ROOT/configs/recipe.yaml"
 LEARNER_ENV=()   # env overrides for the learner; the actors get the env from it
 SEED=()
 MAX_MINUTES=()
-LEARNER_OPTS=()   # other learner options (--eval-every-steps, --no-curiosity)
+LEARNER_OPTS=()   # other learner options (--eval-every-steps, --no-curiosity, --single-stage)
 RUN_ID=local
 LISTEN=tcp/127.0.0.1:7447
 RESUME=()
@@ -44,6 +44,7 @@ while [ $# -gt 0 ]; do
         --max-minutes) MAX_MINUTES=(--max-minutes "$2"); shift 2 ;;
         --eval-every-steps) LEARNER_OPTS+=(--eval-every-steps "$2"); shift 2 ;;
         --no-curiosity) LEARNER_OPTS+=(--no-curiosity); shift ;;
+        --single-stage) LEARNER_OPTS+=(--single-stage); shift ;;
         --run-id) RUN_ID="$2"; shift 2 ;;
         --listen) LISTEN="$2"; shift 2 ;;
         --resume) RESUME=(--resume); shift ;;

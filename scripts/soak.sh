@@ -2,7 +2,7 @@
 # Soak: scripts/launch_local.sh for 30 minutes under faults, then a report.
 #
 #   scripts/soak.sh [--minutes 30] [--kill-every 3] [--poison-every 5] [--actors 2] [--flood-at 5]
-#                   [--envs-per-actor 8] [--config FILE] [--run-id NAME] [--port P]
+#                   [--envs-per-actor 8] [--config FILE] [--single-stage] [--run-id NAME] [--port P]
 #
 # One actor is SIGKILLed every 3 minutes, a poisoned weights message is published every
 # 5 minutes, the learner is flooded once (minute 5: 600 unknown ids x 4 x 1 MiB), and the
