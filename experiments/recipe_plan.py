@@ -33,6 +33,9 @@ VARIANTS: tuple[Variant, ...] = (
                             "ugv_start_box": [[1.0, 3.0], [-3.0, 3.0]]}}, tuple(range(5))),
     Variant("paper-schedule", "recipe, schedules over the paper's 1e7 steps",
             {"max_steps": 10_000_000}, tuple(range(5))),
+    # candidates: the recipe with one change added (a candidate for the next recipe)
+    Variant("start-yaw", "recipe + start headings redrawn (+-30 deg)",
+            {"env.ranges": {"start_yaw_deg": 30.0}}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")

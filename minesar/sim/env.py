@@ -197,8 +197,8 @@ class MineEnv(ParallelEnv):
         j = L.start_jitter
         ux, uy, ua = L.uav_start
         gx, gy = L.ugv_start
-        self.uav = UAVState(ux + rng.uniform(-j, j), uy + rng.uniform(-j, j), ua)
-        self.ugv = UGVState(gx + rng.uniform(-j, j), gy + rng.uniform(-j, j))
+        self.uav = UAVState(ux + rng.uniform(-j, j), uy + rng.uniform(-j, j), ua, math.radians(L.uav_start_yaw_deg))
+        self.ugv = UGVState(gx + rng.uniform(-j, j), gy + rng.uniform(-j, j), math.radians(L.ugv_start_yaw_deg))
         self.t = 0
         self.uav_done = False
         self.ugv_done = self.stage == 1

@@ -87,6 +87,8 @@ class Layout:
     ugv_start: tuple[float, float] = (2.0, 0.0)
     uav_start: tuple[float, float, float] = (3.0, 0.0, 2.0)   # x, y, altitude
     start_jitter: float = 0.3            # uniform +- on start x/y at reset (m)
+    uav_start_yaw_deg: float = 0.0       # start headings from the tunnel axis (+x), counter-clockwise
+    ugv_start_yaw_deg: float = 0.0
     # sensors
     uav_forward_range: float = 10.0
     uav_down_range: float = 12.0
@@ -172,6 +174,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "time_limit_s": (1.0, 3600.0),
     "control_hz": (1.0, 100.0),
     "start_jitter": (0.0, 5.0),
+    "uav_start_yaw_deg": (-90.0, 90.0),
+    "ugv_start_yaw_deg": (-90.0, 90.0),
     "uav_forward_range": (0.5, 200.0),
     "uav_down_range": (0.5, 200.0),
     "down_beam_tilt_deg": (1.0, 89.0),
@@ -423,14 +427,19 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
                   rocks: tuple[int, int] = (2, 6), victim_distance_jitter: float = 1.5,
                   uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
                       (2.0, 5.0), (-2.0, 2.0), (1.6, 2.4)),
-                  ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0))) -> Layout:
+                  ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0)),
+                  start_yaw_deg: float = 0.0) -> Layout:
     """The paper's protocol ("environmental randomness during the training process", tested on a
     geometry never trained on): the base geometry stays (tunnel length, width, height, fork and
     target angles, branches), while obstacles (count, kind, position, size, rock height), the
     victim's distance down its branch and both start poses (the UAV's altitude too) are redrawn.
-    Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle."""
+    Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle.
+    ``start_yaw_deg`` > 0 also redraws both start headings in +-that many degrees (a start pose
+    the protocol allows; drawn after everything else, so 0 leaves every other draw as it was)."""
     if victim_distance_jitter < 0:
         raise ValueError(f"victim_distance_jitter: must be >= 0, got {victim_distance_jitter}")
+    if not 0 <= start_yaw_deg <= 90:
+        raise ValueError(f"start_yaw_deg: must be in [0, 90], got {start_yaw_deg}")
     for what, (lo, hi) in (("pillars", pillars), ("rocks", rocks)):
         if not 0 <= lo <= hi:
             raise ValueError(f"{what}: need 0 <= low <= high, got ({lo}, {hi})")
@@ -448,6 +457,9 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
         base, name=f"{base.name}-jitter-{seed}", victim_distance=vd, obstacles=(), generator=gen,
         uav_start=(float(rng.uniform(ux0, ux1)), clamp(float(rng.uniform(uy0, uy1)), 1.0), float(rng.uniform(ua0, ua1))),
         ugv_start=(float(rng.uniform(gx0, gx1)), clamp(float(rng.uniform(gy0, gy1)), 1.0)))
+    if start_yaw_deg > 0:
+        lay = dataclasses.replace(lay, uav_start_yaw_deg=float(rng.uniform(-start_yaw_deg, start_yaw_deg)),
+                                  ugv_start_yaw_deg=float(rng.uniform(-start_yaw_deg, start_yaw_deg)))
     lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
     return validate(lay)
 

@@ -279,3 +279,27 @@ def test_make_env_overrides():
     assert env.rewards.shaping == "literal" and env.layout.tunnel_width == 12.0 and env.use_mavlink is False
     assert env.stage == 1 and env.base_layout.tunnel_width == 12.0
     assert make_env("original").rewards.shaping == "potential" and make_env("original").use_mavlink is True
+
+
+def test_start_headings_are_redrawn_only_when_asked():
+    """The protocol's start_yaw_deg draws both start headings in +-range, after every other draw:
+    0 (the default) leaves the worlds as they were, and the env starts the vehicles so turned."""
+    from minesar.sim.layout import jitter_layout, load_layout
+    base = load_layout("original")
+    for seed in range(5):
+        plain, turned = jitter_layout(seed, base), jitter_layout(seed, base, start_yaw_deg=30.0)
+        assert plain.uav_start_yaw_deg == plain.ugv_start_yaw_deg == 0.0
+        assert (turned.obstacles, turned.uav_start, turned.ugv_start, turned.victim_distance) == \
+            (plain.obstacles, plain.uav_start, plain.ugv_start, plain.victim_distance)
+    yaws = np.array([(L.uav_start_yaw_deg, L.ugv_start_yaw_deg)
+                     for L in (jitter_layout(s, base, start_yaw_deg=30.0) for s in range(200))])
+    assert np.all(np.abs(yaws) <= 30.0) and yaws.min() < -20 and yaws.max() > 20
+    assert abs(np.corrcoef(yaws[:, 0], yaws[:, 1])[0, 1]) < 0.3   # drawn apart
+    with pytest.raises(ValueError, match="start_yaw_deg"):
+        jitter_layout(0, base, start_yaw_deg=120.0)
+    env = MineEnv(layout="original", stage=2, randomize_obstacles={"start_yaw_deg": 45.0})
+    env.reset(seed=3)
+    L = env.layout
+    assert L.uav_start_yaw_deg != 0.0
+    assert math.isclose(2 * math.atan2(env.uav.qz, env.uav.qw), math.radians(L.uav_start_yaw_deg), abs_tol=1e-9)
+    assert math.isclose(env.ugv.yaw, math.radians(L.ugv_start_yaw_deg), abs_tol=1e-9)
