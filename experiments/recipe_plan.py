@@ -36,6 +36,10 @@ VARIANTS: tuple[Variant, ...] = (
     # candidates: the recipe with one change added (a candidate for the next recipe)
     Variant("start-yaw", "recipe + start headings redrawn (+-30 deg)",
             {"env.ranges": {"start_yaw_deg": 30.0}}, tuple(range(5))),
+    # complex's failures are the UGV hitting rocks (experiments.collision_sites), and rocks block
+    # only the UGV: twice the rocks of the protocol's draw (the generator places what fits)
+    Variant("more-rocks", "recipe + 4-8 rocks (the protocol: 2-6)",
+            {"env.ranges": {"rocks": [4, 8]}}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")
