@@ -12,8 +12,9 @@ Per vehicle, the bridge
 - holds the UAV (DO_SET_MODE HOLD, no more setpoints) when it arrives; stops sending when a
   vehicle's telemetry is older than ``stale_s`` so the vehicle's own failsafe takes over, and
   gives up (exit code 3) when a vehicle is silent for ``lost_s``.
-Episodes follow the SITL's STATUSTEXT announcements ("ep K ready|start|end ..."); a vehicle that
-never announces is flown as one sortie. No torch: onnxruntime, pymavlink, numpy.
+Episodes follow the world's episode protocol (``minesar.mavlink.episode``: NAMED_VALUE_INT
+``ep_ready`` / ``ep_start`` / ``uav_done`` / ``ugv_done`` / ``ep_ok`` / ``ep_fail``; the STATUSTEXTs
+beside them are only logged); a vehicle that never announces is flown as one sortie. No torch: onnxruntime, pymavlink, numpy.
 
 The autopilot is recognised from its HEARTBEAT (``deploy.autopilot``): PX4 is flown in OFFBOARD;
 ArduCopter in GUIDED_NOGPS after the bridge has checked (and if need be set, through the
@@ -27,7 +28,6 @@ mine's (``mine = R(-yaw) (local - offset)``).
 from __future__ import annotations
 
 import math
-import re
 import select
 import time
 from dataclasses import dataclass
@@ -41,18 +41,22 @@ from deploy import px4
 from deploy.autopilot import PX4, Profile, profile_for
 from deploy.envelope import TiltGuard
 from deploy.link import UdpLink
-from deploy.manifest import UGV_FRAME, UGV_TYPE_MASK, load_manifest, ugv_command_table
+from deploy.manifest import load_manifest, ugv_command_table
 from deploy.runtime import OnnxPolicy
 from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
 from minesar.mavlink.commands import CommandEncoder, CommandScales, RateThrustCommand, action_to_command
+from minesar.mavlink.episode import (AgentDone, AgentOutcome, EpisodeEnd, EpisodeEvent, EpisodeMessageError,
+                                     EpisodeReady, EpisodeStart, decode_episode)
+from minesar.mavlink.ids import (AUTOPILOT_COMPONENT, BRIDGE_COMPONENT, BRIDGE_SYSTEM_ID, UAV_SYSTEM_ID,
+                                 UGV_SYSTEM_ID)
+from minesar.mavlink.ugv_setpoint import UGVSetpoint, encode_ugv_setpoint
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
 from minesar.stats import percentile, wilson_interval
 
 M = mavlink2
-BRIDGE_SYSTEM, BRIDGE_COMPONENT = 255, M.MAV_COMP_ID_ONBOARD_COMPUTER
-_ANNOUNCE = re.compile(r"^ep (\d+) (ready|start|end)\b ?(.*)$")
+BRIDGE_SYSTEM = BRIDGE_SYSTEM_ID
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
 PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
@@ -133,14 +137,15 @@ class FlightBridge:
         self.policies = {"uav": OnnxPolicy(d / agents["uav"]["model"]["file"], "uav")}
         self.uav_obs = UAVObserver(geom)
         self.ugv_obs = UGVObserver(geom)
-        self.sides: dict[str, VehicleSide] = {"uav": self._side("uav", uav, 1, signing_key)}
+        self.sides: dict[str, VehicleSide] = {"uav": self._side("uav", uav, UAV_SYSTEM_ID, signing_key)}
         if ugv is not None:
             if "ugv" not in agents:
                 raise ValueError(f"{policy_dir}: no UGV model in the manifest, cannot fly --ugv")
             self.policies["ugv"] = OnnxPolicy(d / agents["ugv"]["model"]["file"], "ugv")
             self.ugv_table = ugv_command_table(self.manifest)
-            self.sides["ugv"] = self._side("ugv", ugv, 2, signing_key)
-        self.uav_encoder = CommandEncoder(BRIDGE_SYSTEM, BRIDGE_COMPONENT, 1, 1, signing_key)
+            self.sides["ugv"] = self._side("ugv", ugv, UGV_SYSTEM_ID, signing_key)
+        self.uav_encoder = CommandEncoder(BRIDGE_SYSTEM, BRIDGE_COMPONENT, UAV_SYSTEM_ID, AUTOPILOT_COMPONENT,
+                                          signing_key)
         self.sensor_link = UdpLink(uav_sensors) if uav_sensors else None
         # None: keep the training vehicle's tilt limit for autopilots that do not (ArduPilot), not for PX4
         self.tilt_guard_mode = tilt_guard
@@ -156,6 +161,7 @@ class FlightBridge:
         self.running = False          # the world is stepping (prev actions advance with ticks)
         self.announced = False        # the vehicle speaks the SITL's episode protocol
         self.episode: int | None = None
+        self.episode_outcomes: dict[str, AgentOutcome] = {}  # this episode's agents that are done
         self.results: list[dict[str, Any]] = []
         self.latency_ms: dict[str, list[float]] = {a: [] for a in self.sides}
         self.stop = False
@@ -184,7 +190,7 @@ class FlightBridge:
 
     def _command(self, side: VehicleSide, cmd: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        msg = M.MAVLink_command_long_message(side.system_id, 1, cmd, 0, *p)
+        msg = M.MAVLink_command_long_message(side.system_id, AUTOPILOT_COMPONENT, cmd, 0, *p)
         self._send(side, side.writer.pack(msg))
         side.last_request = time.monotonic()
 
@@ -214,8 +220,7 @@ class FlightBridge:
         obs = self.ugv_obs.observation(uav_pos, self.ugv_prev)
         a = int(self.policies["ugv"].act(obs))
         vx, yaw_rate = self.ugv_table[a]
-        msg = M.MAVLink_set_position_target_local_ned_message(tick & 0xFFFFFFFF, side.system_id, 1, UGV_FRAME,
-                                                             UGV_TYPE_MASK, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, yaw_rate)
+        msg = encode_ugv_setpoint(UGVSetpoint(vx, yaw_rate), tick & 0xFFFFFFFF, side.system_id)
         self._send(side, side.writer.pack(msg))
         self.latency_ms["ugv"].append((time.perf_counter() - t_recv) * 1e3)
         self.ugv_sent = a
@@ -226,13 +231,13 @@ class FlightBridge:
         if m.get_srcSystem() != side.system_id:
             return
         side.heard = time.monotonic()
-        if m.get_srcComponent() == 1:
+        if m.get_srcComponent() == AUTOPILOT_COMPONENT:
             if side.seen_ids is None:
                 side.seen_ids = set()
             side.seen_ids.add(m.get_msgId())
         t = m.get_type()
         if t == "HEARTBEAT":
-            if m.autopilot == M.MAV_AUTOPILOT_INVALID or m.get_srcComponent() != 1:
+            if m.autopilot == M.MAV_AUTOPILOT_INVALID or m.get_srcComponent() != AUTOPILOT_COMPONENT:
                 return  # another component of that system (camera, companion, ...)
             if side.profile is None:
                 side.profile = profile_for(m)
@@ -270,6 +275,15 @@ class FlightBridge:
             if req is not None and m.error in (M.MAV_PARAM_ERROR_READ_ONLY, M.MAV_PARAM_ERROR_PERMISSION_DENIED,
                                                M.MAV_PARAM_ERROR_DOES_NOT_EXIST):
                 raise VehicleRefused(self._param_refusal(side, req, f"the vehicle answered PARAM_ERROR {m.error}"))
+        elif t == "NAMED_VALUE_INT":
+            try:
+                event = decode_episode(m)
+            except EpisodeMessageError as e:
+                side.reader.rejected["bad_episode_message"] += 1
+                self.log(f"[bridge] {side.name}: dropped a malformed episode message ({e})")
+                return
+            if event is not None:
+                self._on_episode(event)
         elif t == "STATUSTEXT":
             self._on_status(side, m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
         else:
@@ -314,42 +328,48 @@ class FlightBridge:
             self._send_ugv(tick, t_recv)
 
     def _on_status(self, side: VehicleSide, text: str) -> None:
+        """STATUSTEXT is for people: logged, never acted on (episodes come as NAMED_VALUE_INTs)."""
         text = text.rstrip("\x00")
-        mt = _ANNOUNCE.match(text)
-        if not mt:
-            if text.startswith(("Failsafe", "uav", "ugv")):
-                self.log(f"[vehicle] {text}")
-                for name, s in self.sides.items():
-                    if text.startswith(f"{name} arrived") or text.startswith(f"{name} collided") \
-                            or text.startswith(f"{name} episode over"):
-                        if s.sending and text.startswith(f"{name} arrived"):
-                            self._request_mode(s, s.profile.hold_mode)
-                        s.sending = False
-            elif side.profile is not PX4 and text != side.last_text:  # ArduPilot's own messages (PreArm: ...)
-                side.last_text = text
-                self.log(f"[{side.name}] {text}")
-            return
+        if text.startswith(("Failsafe", "uav", "ugv")):
+            self.log(f"[vehicle] {text}")
+        elif side.profile is not PX4 and not text.startswith("ep ") and text != side.last_text:
+            side.last_text = text  # ArduPilot's own messages (PreArm: ...), once each
+            self.log(f"[{side.name}] {text}")
+
+    def _on_episode(self, event: EpisodeEvent) -> None:
+        """The world's episode protocol (``minesar.mavlink.episode``)."""
         self.announced = True
-        k, what, rest = int(mt.group(1)), mt.group(2), mt.group(3)
-        if what == "ready":
+        if isinstance(event, AgentDone):
+            s = self.sides.get(event.agent)
+            if s is not None:
+                self.episode_outcomes[event.agent] = event.outcome
+                if s.sending and event.outcome is AgentOutcome.ARRIVED:
+                    self._request_mode(s, s.profile.hold_mode)
+                s.sending = False
+        elif isinstance(event, EpisodeReady):
+            k = event.index
             if self.episode == k:
                 return
             self.episode, self.running = k, False
+            self.episode_outcomes = {}
             self._reset_actions()
             for s in self.sides.values():
                 s.sending, s.offboard_done, s.last_request, s.setpoints_sent = True, False, 0.0, 0
                 s.requested_mode = None
-        elif what == "start":
+        elif isinstance(event, EpisodeStart):
             self.running = True
-        elif what == "end":
+        elif isinstance(event, EpisodeEnd):
+            k = event.index
             self.running = False
             for s in self.sides.values():
                 s.sending = False
             if not any(r["episode"] == k for r in self.results):
-                self.results.append({"episode": k, "success": rest.startswith("ok"), "detail": rest})
+                outcomes = {a: o.name.lower() for a, o in self.episode_outcomes.items()}
+                self.results.append({"episode": k, "success": event.success, "outcomes": outcomes})
                 n = len(self.results)
                 ok = sum(r["success"] for r in self.results)
-                self.log(f"[bridge] episode {k}: {'success' if rest.startswith('ok') else 'failure'} ({rest}) "
+                detail = " ".join(f"{a}={o}" for a, o in outcomes.items())
+                self.log(f"[bridge] episode {k}: {'success' if event.success else 'failure'} ({detail}) "
                          f"| {ok}/{n} = {ok / n:.1%}")
 
     # ------------------------------------------------------------------ loop
@@ -386,9 +406,10 @@ class FlightBridge:
         for r in missing:
             if r.name in seen:  # set from the value read, so other bits (GUID_OPTIONS) are kept
                 kind = M.MAV_PARAM_TYPE_INT32 if r.integer else M.MAV_PARAM_TYPE_REAL32
-                msg = M.MAVLink_param_set_message(side.system_id, 1, r.name.encode(), r.fix(seen[r.name]), kind)
+                msg = M.MAVLink_param_set_message(side.system_id, AUTOPILOT_COMPONENT, r.name.encode(),
+                                                  r.fix(seen[r.name]), kind)
             else:
-                msg = M.MAVLink_param_request_read_message(side.system_id, 1, r.name.encode(), -1)
+                msg = M.MAVLink_param_request_read_message(side.system_id, AUTOPILOT_COMPONENT, r.name.encode(), -1)
             self._send(side, side.writer.pack(msg))
         side.param_attempts += 1
         side.param_asked = now

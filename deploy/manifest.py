@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from minesar.mavlink.commands import TYPE_MASK_IGNORE_ATTITUDE, CommandScales
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_ID
+from minesar.mavlink.ugv_setpoint import UGV_FRAME, UGV_TYPE_MASK
 from minesar.mavlink.observation import SensorGeometry
 from minesar.sim.spec import (OBS_DIM, OBS_SLICES, UAV_ACTION_NAMES, UAV_DOWN_BEAM_ANGLES_DEG,
                               UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS, UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS)
@@ -20,11 +22,11 @@ from minesar.sim.spec import (OBS_DIM, OBS_SLICES, UAV_ACTION_NAMES, UAV_DOWN_BE
 SCHEMA = "minesar.policy-manifest"
 SCHEMA_VERSION = 1
 
-# SET_POSITION_TARGET_LOCAL_NED for the UGV: body-frame velocity + yaw rate; position,
-# acceleration and yaw ignored (bits 0-2, 6-8, 10). PX4 and ArduPilot rovers accept it.
-UGV_FRAME = 8  # MAV_FRAME_BODY_NED: velocities in the body frame (MAVLink spec)
-UGV_TYPE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # = 1479
-UAV_SYSTEM_ID, UGV_SYSTEM_ID, AUTOPILOT_COMPONENT = 1, 2, 1
+# The MAVLink contract lives in minesar.mavlink; the manifest states it from there (and keeps
+# these names for its readers): the UGV setpoint's frame and mask, the vehicles' ids.
+__all__ = ["AUTOPILOT_COMPONENT", "UAV_SYSTEM_ID", "UGV_SYSTEM_ID", "UGV_FRAME", "UGV_TYPE_MASK", "SCHEMA",
+           "SCHEMA_VERSION", "ManifestError", "observation_fields", "action_mapping", "sha256_file",
+           "load_manifest", "ugv_command_table"]
 
 
 class ManifestError(ValueError):

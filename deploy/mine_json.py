@@ -14,8 +14,8 @@ slower than real time slows SITL down.
 Every control tick (the layout's 10 Hz, physics time) the env's rules run on the UAV's state
 (collision, arrival, time limit) and the mine's sensors go to the companion on ``--sensors``
 (system 1, component 158) as a companion computer would read them: OBSTACLE_DISTANCE,
-DISTANCE_SENSOR per down beam, LANDING_TARGET, plus the episode announcements (STATUSTEXT
-"ep k ready|start|end ...", as deploy.sitl) and LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET (below).
+DISTANCE_SENSOR per down beam, LANDING_TARGET (from ``MineEnv.sensors``), plus the episode
+announcements (``minesar.mavlink.episode``, as deploy.sitl) and LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET (below).
 Position and attitude reach the bridge only from ArduPilot (its EKF, from SITL's simulated GPS,
 baro, compass and IMU): this process never sends them.
 
@@ -47,7 +47,6 @@ import time
 from collections import Counter
 from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import autopilot as ap
@@ -55,17 +54,21 @@ from deploy import px4
 from deploy.cli import stop_on_signals
 from deploy.link import UdpLink
 from deploy.quad import MotorQuad, QuadParams
+from deploy.sitl import VehicleTelemetry, agent_outcome, announce_end, episode_result
 from deploy.vehicle import Vehicle
 from minesar.mavlink import DownBeams, FrameReader, FrameWriter, ObstacleSectors, TelemetryEncoder, beam_quaternion
 from minesar.mavlink.commands import RateThrustCommand
-from minesar.sim import HOLD, make_env
-from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, split_obs
+from minesar.mavlink.episode import AgentOutcome, EpisodeAnnouncer
+from minesar.mavlink.ids import (AUTOPILOT_COMPONENT, SENSOR_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_ID, WORLD_COMPONENT,
+                                 WORLD_SYSTEM_ID)
+from minesar.sim import HOLD
+from minesar.sim.env_config import EnvConfig, add_env_arguments, env_from_arguments
+from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG
 from minesar.stats import wilson_interval
 
 M = mavlink2
 SERVO_MAGIC, SERVO_FORMAT = 18458, "<HHI16H"
 SERVO_SIZE = struct.calcsize(SERVO_FORMAT)
-SENSOR_COMPONENT = M.MAV_COMP_ID_PERIPHERAL  # 158
 
 
 def parse_servo(data: bytes) -> tuple[int, int, tuple[int, ...]] | None:
@@ -131,12 +134,14 @@ class ExternalDynamics:
 
 
 class MineJSONWorld:
-    def __init__(self, layout: str, seed: int, autopilot: str, sensors: str, episodes: int | None = None,
+    def __init__(self, env: EnvConfig | str, seed: int, autopilot: str, sensors: str, episodes: int | None = None,
                  stage: int = 1, ugv: str | None = None, port: int = 9002, quad: QuadParams | None = None,
                  quiet: bool = False, trace: str | None = None) -> None:
+        """``env``: the world's `EnvConfig` (a layout name means that layout, fixed)."""
         if stage == 2 and ugv is None:
             raise ValueError("--stage 2 needs --ugv (the UGV stays deploy.sitl's rover)")
-        self.env = make_env(layout, stage=stage)
+        self.env_config = env if isinstance(env, EnvConfig) else EnvConfig(layout=env).validate()
+        self.env = self.env_config.make_env(stage=stage)
         self.stage, self.seed, self.episodes, self.quiet = stage, seed, episodes, quiet
         self.quad = MotorQuad(quad)
         self.env.dyn = ExternalDynamics(self.quad)
@@ -149,20 +154,21 @@ class MineJSONWorld:
             raise ValueError(f"cannot listen for SITL on 127.0.0.1:{port} ({e.strerror})") from None
         self.sock.settimeout(0.2)
         self.ap_link, self.ap_reader = UdpLink(autopilot), FrameReader()
-        self.ap_writer = FrameWriter(245, M.MAV_COMP_ID_USER1)  # the world's own id on the autopilot link
+        self.ap_writer = FrameWriter(WORLD_SYSTEM_ID, WORLD_COMPONENT)  # the world's own id on the autopilot link
         self.sensor_link = UdpLink(sensors)
-        self.enc = TelemetryEncoder(1, SENSOR_COMPONENT, ObstacleSectors(UAV_FORWARD_BEAM_ANGLES_DEG,
-                                                                         max_distance_m=self.env.layout.uav_forward_range))
+        self.enc = TelemetryEncoder(UAV_SYSTEM_ID, SENSOR_COMPONENT,
+                                    ObstacleSectors(UAV_FORWARD_BEAM_ANGLES_DEG,
+                                                    max_distance_m=self.env.layout.uav_forward_range))
+        self.announcer = EpisodeAnnouncer(lambda msg: self.sensor_link.send(self.enc.pack(msg)))
         L = self.env.layout
         self.down = DownBeams(UAV_DOWN_BEAM_ANGLES_DEG, L.down_beam_tilt_deg)
         self.down_q = [beam_quaternion(a, L.down_beam_tilt_deg) for a in UAV_DOWN_BEAM_ANGLES_DEG]
         self.ugv = None
         if stage == 2:
-            from deploy.sitl import VehicleTelemetry
-            self.ugv = Vehicle("ugv", UdpLink(ugv), 2, M.MAV_TYPE_GROUND_ROVER,
+            self.ugv = Vehicle("ugv", UdpLink(ugv), UGV_SYSTEM_ID, M.MAV_TYPE_GROUND_ROVER,
                                max_speed=3.0 * self.env.ugv_params.speed_scale, max_yaw_rate=self.env.ugv_params.turn_rate)
-            self.ugv.statustext = self._announce
-            self.ugv_tel = VehicleTelemetry("ugv", 2, self.env, None)
+            self.ugv.statustext = self._say
+            self.ugv_tel = VehicleTelemetry("ugv", UGV_SYSTEM_ID, self.env, None)
         self.dt_ms = 1000.0 / L.control_hz
         self.t = 0.0            # physics time (s), never reset
         self.next_tick = 0.0
@@ -181,15 +187,24 @@ class MineJSONWorld:
         self.last_pwm: tuple[int, ...] = (0, 0, 0, 0)
 
     # ------------------------------------------------------------------ MAVLink
-    def _announce(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+    def _say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        """A vehicle's own STATUSTEXT (the rover's armed, failsafe, ...), on the sensor link."""
         self.sensor_link.send(self.enc.pack(M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)))
+        self._print(text)
+
+    def _print(self, text: str) -> None:
         if not self.quiet:
             print(f"[mine_json {self.t:8.1f}s] {text}", flush=True)
+
+    @property
+    def now_ms(self) -> int:
+        return int(round(self.t * 1000))
 
     def _autopilot_io(self) -> None:
         for data in self.ap_link.recv_all():
             for m in self.ap_reader.read(data):
-                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == UAV_SYSTEM_ID \
+                        and m.get_srcComponent() == AUTOPILOT_COMPONENT:
                     self.fc_armed = bool(m.base_mode & px4.BASE_ARMED)
                     self.fc_mode, self.fc_heard = m.custom_mode, self.t
         if self.ugv is not None:
@@ -197,17 +212,17 @@ class MineJSONWorld:
             self.ugv.check_failsafe(self.t * 1000)
 
     def _disarm_autopilot(self) -> None:
-        msg = M.MAVLink_command_long_message(1, 1, px4.CMD_ARM_DISARM, 0, 0, px4.FORCE_DISARM_MAGIC, 0, 0, 0, 0, 0)
+        msg = M.MAVLink_command_long_message(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT, px4.CMD_ARM_DISARM, 0, 0,
+                                             px4.FORCE_DISARM_MAGIC, 0, 0, 0, 0, 0)
         self.ap_link.send(self.ap_writer.pack(msg))
 
     def _sensors(self, t_ms: int) -> None:
-        env, L, e = self.env, self.env.layout, self.enc
-        f = split_obs("uav", env._observe("uav"))
-        out = [e.obstacle_distance(np.asarray(f["forward_ranges"], np.float64) * L.uav_forward_range, t_ms * 1000)]
-        down_m = np.asarray(f["down_ranges"], np.float64) * L.uav_down_range
-        for k, d in enumerate(down_m.tolist()):
-            out.append(e.distance_sensor(k, d, L.uav_down_range, self.down_q[k], t_ms))
-        for tgt in self.down.targets(down_m, f["down_victim"], t_ms * 1000):
+        env, e = self.env, self.enc
+        r = env.sensors("uav")  # the mine's sensors only: position and attitude come from ArduPilot's EKF
+        out = [e.obstacle_distance(r.forward_ranges_m, t_ms * 1000)]
+        for k, d in enumerate(r.down_ranges_m):
+            out.append(e.distance_sensor(k, d, r.down_max_range_m, self.down_q[k], t_ms))
+        for tgt in self.down.targets(r.down_ranges_m, r.down_victim, t_ms * 1000):
             out.append(e.landing_target(tgt))
         m = self.map
         out.append(e.pack(M.MAVLink_local_position_ned_system_global_offset_message(t_ms, m.ox, m.oy, m.oz, 0.0, 0.0,
@@ -244,7 +259,7 @@ class MineJSONWorld:
         if self.state == "waiting":
             if self.t - self.last_ready >= 2.0:  # repeated: an announcement is one datagram
                 self.last_ready = self.t
-                self._announce(f"ep {self.episode} ready: arm, GUIDED_NOGPS to start")
+                self._print(self.announcer.ready(self.episode, "GUIDED_NOGPS", self.now_ms))
             ugv_ok = self.ugv is None or (self.ugv.armed and self.ugv.offboard)
             lift = sum(self.quad.p.thrust_fraction(p) for p in self.last_pwm[:4]) * self.quad.motor_max
             if self.fc_armed and self.fc_mode == ap.COPTER_GUIDED_NOGPS and ugv_ok \
@@ -252,29 +267,25 @@ class MineJSONWorld:
                 self.state = "running"
                 if self.ugv is not None:
                     self.ugv.in_flight = False
-                self._announce(f"ep {self.episode} start")
+                self._print(self.announcer.start(self.episode, self.now_ms))
         elif self.state == "running":
             actions = {"uav": RateThrustCommand(0, 0, 0, 0.5)} if "uav" in env.agents else {}
             if self.ugv is not None and "ugv" in env.agents:
                 cmd = self.ugv.command()
                 actions["ugv"] = HOLD if cmd is None else cmd
             active = list(env.agents)
-            _, _, term, trunc, _ = env.step(actions)
+            _, _, term, trunc, _ = env.step_commands(actions)
             for a in active:
                 if not (term.get(a) or trunc.get(a)):
                     continue
-                oc = env.outcome[a]
-                if oc["arrived"]:
-                    self._announce(f"{a} arrived at victim, holding")
-                elif oc["collided"]:
+                outcome = agent_outcome(env, a)
+                if outcome is AgentOutcome.COLLIDED:
                     if a == "uav":
                         self._disarm_autopilot()
                         self.uav_crashed = True
                     else:
                         self.ugv.crashed, self.ugv.armed = True, False
-                    self._announce(f"{a} collided", M.MAV_SEVERITY_CRITICAL)
-                else:
-                    self._announce(f"{a} episode over ({'timeout' if oc['timeout'] else 'cut'}), holding")
+                self._print(self.announcer.agent_done(a, outcome, self.now_ms))
                 if a == "ugv" and self.ugv is not None:
                     self.ugv.set_mode(px4.MODE_HOLD)
             if not env.agents:
@@ -295,14 +306,9 @@ class MineJSONWorld:
         self.tick += 1
 
     def _end(self) -> None:
-        env, oc = self.env, self.env.outcome
-        res = {"episode": self.episode, "seed": self.seed + self.episode, "success": bool(env.task_success),
-               "uav_arrived": oc["uav"]["arrived"], "collided": oc["uav"]["collided"] or oc["ugv"]["collided"],
-               "timeout": oc["uav"]["timeout"] or oc["ugv"]["timeout"], "time_s": env.t * env.dt}
+        res = episode_result(self.env, self.episode, self.seed + self.episode)
         self.results.append(res)
-        tag = lambda a: "arr" if oc[a]["arrived"] else ("col" if oc[a]["collided"] else "tmo")  # noqa: E731
-        self._announce(f"ep {self.episode} end {'ok' if res['success'] else 'fail'} uav={tag('uav')} "
-                       f"ugv={tag('ugv') if self.stage == 2 else '-'} t={res['time_s']:.1f}")
+        self._print(announce_end(self.announcer, self.env, res, self.now_ms))
         self.state, self.end_t = "ended", self.t
 
     # ------------------------------------------------------------------ physics loop
@@ -360,7 +366,8 @@ class MineJSONWorld:
         n = len(self.results)
         k = sum(r["success"] for r in self.results)
         lo, hi = wilson_interval(k, n)
-        return {"layout": self.env.layout.name, "stage": self.stage, "seed": self.seed, "episodes": n,
+        layout = self.env.layout.name if self.env_config.randomize == "none" else self.env_config.layout
+        return {"layout": layout, "env": self.env_config.to_dict(), "stage": self.stage, "seed": self.seed, "episodes": n,
                 "success_rate": k / n if n else None, "ci95": [lo, hi],
                 "uav_arrival_rate": sum(r["uav_arrived"] for r in self.results) / n if n else None,
                 "counts": dict(self.counts), "physics_time_s": self.t, "results": self.results}
@@ -378,7 +385,7 @@ class MineJSONWorld:
 def main(argv: list[str] | None = None) -> int:
     ap_ = argparse.ArgumentParser(prog="python -m deploy.mine_json", description=__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap_.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    add_env_arguments(ap_, layout_help="builtin layout or YAML file (default: original)")
     ap_.add_argument("--seed", type=int, default=0, help="episode k uses seed SEED+k (default: %(default)s)")
     ap_.add_argument("--episodes", type=int, default=None, help="run N episodes, then exit")
     ap_.add_argument("--stage", type=int, choices=(1, 2), default=1, help="1: UAV only (default); 2: with the UGV")
@@ -393,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.episodes is not None and args.episodes < 1:
             raise ValueError("--episodes must be >= 1")
-        world = MineJSONWorld(args.layout, args.seed, args.autopilot, args.sensors, args.episodes, args.stage,
+        world = MineJSONWorld(env_from_arguments(args), args.seed, args.autopilot, args.sensors, args.episodes, args.stage,
                               args.ugv, args.port, quiet=args.quiet, trace=args.trace)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

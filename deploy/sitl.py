@@ -2,12 +2,18 @@
 
     python -m deploy.sitl --layout original --seed 0 \
         --uav udpout:127.0.0.1:14540 --ugv udpout:127.0.0.1:14541 \
+        [--randomize-obstacles | --randomize-layout | --randomize-mine] [--randomize-vehicle] \
         [--speed X] [--lockstep] [--signing-key FILE] [--episodes N] [--stage 1|2] [--json OUT]
 
-UAV: system 1, MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, PX4 custom modes (HOLD, OFFBOARD),
+The world is an ``EnvConfig`` (``minesar.sim.env_config``), given by the same env flags as the
+learner's (``add_env_arguments``), so a policy flies in the env it trained or is evaluated in.
+
+UAV: system 1 (``minesar.mavlink.ids``), MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, PX4 custom modes (HOLD, OFFBOARD),
 commanded by SET_ATTITUDE_TARGET (body rates + thrust, type_mask 128). UGV: system 2,
 MAV_TYPE_GROUND_ROVER, commanded by SET_POSITION_TARGET_LOCAL_NED (body velocity + yaw rate).
-Both run in one ``MineEnv`` (the training world, same sensors, same episode rules).
+Both run in one ``MineEnv`` (the training world, same sensors, same episode rules), driven through
+its public API: ``sensors(agent)`` (readings in metres and radians) for the telemetry and
+``step_commands`` for what the autopilots execute.
 
 Streams, in simulated time: every control tick (the layout's control_hz, 10 Hz):
 ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, OBSTACLE_DISTANCE,
@@ -18,7 +24,8 @@ victim; at 1 Hz: HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HOME_POSITION. The l
 Episodes: episode k (seed SEED + k, as ``minesar.eval --seed SEED``) waits, frozen, with both
 vehicles disarmed in HOLD ("ep k ready") until every acting vehicle is armed and in OFFBOARD,
 then runs ("ep k start") until the env's rules end it ("ep k end ok|fail ..."); then the next
-is reset. Announcements are STATUSTEXTs from the UAV. ``--speed X`` runs X times faster than
+is reset. Announcements follow ``minesar.mavlink.episode``: a NAMED_VALUE_INT per event from the
+UAV (what clients parse), each with a STATUSTEXT for people. ``--speed X`` runs X times faster than
 real time (0 = as fast as possible, only sensible with ``--lockstep``); ``--lockstep`` waits each
 tick (at most 1 s) for the setpoint answering the last telemetry tick, as PX4 SITL's lockstep
 waits for its simulator, so a bridge's timing cannot change an episode.
@@ -32,7 +39,6 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
@@ -40,10 +46,12 @@ from deploy.cli import stop_on_signals
 from deploy.link import UdpLink, read_signing_key
 from deploy.vehicle import Vehicle
 from minesar.mavlink import DownBeams, ObstacleSectors, TelemetryEncoder, beam_quaternion
+from minesar.mavlink.episode import AgentOutcome, EpisodeAnnouncer
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_ID
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
-from minesar.sim import HOLD, make_env
-from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_BEAM_ANGLES_DEG,
-                              split_obs)
+from minesar.sim import HOLD
+from minesar.sim.env_config import EnvConfig, add_env_arguments, env_from_arguments
+from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_BEAM_ANGLES_DEG
 from minesar.stats import wilson_interval
 
 M = mavlink2
@@ -55,6 +63,27 @@ def _latlon(x: float, y: float) -> tuple[int, int]:
     lat = HOME_LAT + math.degrees(x / _EARTH_R)
     lon = HOME_LON + math.degrees(y / (_EARTH_R * math.cos(math.radians(HOME_LAT))))
     return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def agent_outcome(env: Any, agent: str) -> AgentOutcome:
+    """How ``agent``'s part of the env's episode ended (its ``outcome`` flags)."""
+    oc = env.outcome[agent]
+    return AgentOutcome.from_flags(oc["arrived"], oc["collided"], oc["timeout"])
+
+
+def episode_result(env: Any, episode: int, seed: int) -> dict[str, Any]:
+    """A finished episode's record (the SITLs' ``results`` rows)."""
+    oc = env.outcome
+    return {"episode": episode, "seed": seed, "success": bool(env.task_success),
+            "uav_arrived": oc["uav"]["arrived"], "collided": oc["uav"]["collided"] or oc["ugv"]["collided"],
+            "timeout": oc["uav"]["timeout"] or oc["ugv"]["timeout"], "time_s": env.t * env.dt}
+
+
+def announce_end(announcer: EpisodeAnnouncer, env: Any, res: dict[str, Any], t_ms: int) -> str:
+    """Announce the end of ``res``'s episode with the acting agents' outcomes; the text back."""
+    acting = ("uav",) if env.stage == 1 else ("uav", "ugv")
+    return announcer.end(res["episode"], res["success"], {a: agent_outcome(env, a) for a in acting}, res["time_s"],
+                         t_ms)
 
 
 class VehicleTelemetry:
@@ -69,36 +98,29 @@ class VehicleTelemetry:
             self.down_q = [beam_quaternion(a, L.down_beam_tilt_deg) for a in UAV_DOWN_BEAM_ANGLES_DEG]
         else:
             sectors = ObstacleSectors(UGV_BEAM_ANGLES_DEG, max_distance_m=L.ugv_lidar_range)
-        self.enc = TelemetryEncoder(system_id, 1, sectors, signing_key)
+        self.enc = TelemetryEncoder(system_id, AUTOPILOT_COMPONENT, sectors, signing_key)
 
     def frames(self, env: Any, t_ms: int) -> list[bytes]:
         """Sensors first, LOCAL_POSITION_NED last: a receiver acts when the position arrives."""
-        L, e = env.layout, self.enc
-        f = split_obs(self.agent, env._observe(self.agent))
+        e = self.enc
+        r = env.sensors(self.agent)
         out: list[bytes] = []
         if self.agent == "uav":
-            u = env.uav
-            out.append(e.obstacle_distance(np.asarray(f["forward_ranges"], np.float64) * L.uav_forward_range,
-                                           t_ms * 1000))
-            down_m = np.asarray(f["down_ranges"], np.float64) * L.uav_down_range
-            for k, d in enumerate(down_m.tolist()):
-                out.append(e.distance_sensor(k, d, L.uav_down_range, self.down_q[k], t_ms))
-            for tgt in self.down.targets(down_m, f["down_victim"], t_ms * 1000):
+            out.append(e.obstacle_distance(r.forward_ranges_m, t_ms * 1000))
+            for k, d in enumerate(r.down_ranges_m):
+                out.append(e.distance_sensor(k, d, r.down_max_range_m, self.down_q[k], t_ms))
+            for tgt in self.down.targets(r.down_ranges_m, r.down_victim, t_ms * 1000):
                 out.append(e.landing_target(tgt))
-            w, x, y, z = u.qw, u.qx, u.qy, u.qz
-            roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-            pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-            out.append(e.attitude(Attitude(roll, pitch, u.yaw, u.p, u.q, u.r, t_ms)))
-            out.append(e.attitude_quaternion(AttitudeQuaternion(w, x, y, z, u.p, u.q, u.r, t_ms)))
-            px, py, pz, vx, vy, vz, yaw = u.x, u.y, u.z, u.vx, u.vy, u.vz, u.yaw
+            w, x, y, z = r.quaternion
+            p, q, rr = r.body_rates_rad_s
+            out.append(e.attitude(Attitude(r.roll_rad, r.pitch_rad, r.yaw_rad, p, q, rr, t_ms)))
+            out.append(e.attitude_quaternion(AttitudeQuaternion(w, x, y, z, p, q, rr, t_ms)))
         else:
-            g = env.ugv
-            out.append(e.obstacle_distance(np.asarray(f["ranges"], np.float64) * L.ugv_lidar_range, t_ms * 1000))
-            out.append(e.attitude(Attitude(0.0, 0.0, g.yaw, 0.0, 0.0, 0.0, t_ms)))
-            c, s = math.cos(g.yaw / 2), math.sin(g.yaw / 2)
+            out.append(e.obstacle_distance(r.ranges_m, t_ms * 1000))
+            out.append(e.attitude(Attitude(0.0, 0.0, r.yaw_rad, 0.0, 0.0, 0.0, t_ms)))
+            c, s = math.cos(r.yaw_rad / 2), math.sin(r.yaw_rad / 2)
             out.append(e.attitude_quaternion(AttitudeQuaternion(c, 0.0, 0.0, s, 0.0, 0.0, 0.0, t_ms)))
-            px, py, pz, yaw = g.x, g.y, 0.0, g.yaw
-            vx, vy, vz = g.speed * math.cos(yaw), g.speed * math.sin(yaw), 0.0
+        (px, py, pz), (vx, vy, vz), yaw = r.position_m, r.velocity_m_s, r.yaw_rad
         lat, lon = _latlon(px, py)
         hdg = int(round(math.degrees(yaw) % 360 * 100)) % 36000
         out.append(e.pack(M.MAVLink_global_position_int_message(
@@ -111,28 +133,31 @@ class VehicleTelemetry:
 class MineSITL:
     """The world loop: receive, failsafe, step (when an episode runs), stream, sleep."""
 
-    def __init__(self, layout: str, seed: int, uav: str, ugv: str, speed: float = 1.0, lockstep: bool = False,
-                 signing_key: bytes | None = None, episodes: int | None = None, stage: int = 2,
-                 quiet: bool = False) -> None:
+    def __init__(self, env: EnvConfig | str, seed: int, uav: str, ugv: str, speed: float = 1.0,
+                 lockstep: bool = False, signing_key: bytes | None = None, episodes: int | None = None,
+                 stage: int = 2, quiet: bool = False) -> None:
+        """``env``: the world's `EnvConfig` (a layout name means that layout, fixed)."""
         if speed < 0 or not math.isfinite(speed):
             raise ValueError(f"--speed must be >= 0, got {speed}")
         if speed == 0 and not lockstep:
             raise ValueError("--speed 0 (as fast as possible) needs --lockstep")
         if episodes is not None and episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {episodes}")
-        self.env = make_env(layout, stage=stage)
+        self.env_config = env if isinstance(env, EnvConfig) else EnvConfig(layout=env).validate()
+        self.env = self.env_config.make_env(stage=stage)
         self.stage, self.seed, self.speed, self.lockstep = stage, seed, speed, lockstep
         self.episodes, self.quiet = episodes, quiet
         self.dt_ms = 1000.0 / self.env.layout.control_hz
         self.vehicles = {
-            "uav": Vehicle("uav", UdpLink(uav), 1, M.MAV_TYPE_QUADROTOR, signing_key),
-            "ugv": Vehicle("ugv", UdpLink(ugv), 2, M.MAV_TYPE_GROUND_ROVER, signing_key,
+            "uav": Vehicle("uav", UdpLink(uav), UAV_SYSTEM_ID, M.MAV_TYPE_QUADROTOR, signing_key),
+            "ugv": Vehicle("ugv", UdpLink(ugv), UGV_SYSTEM_ID, M.MAV_TYPE_GROUND_ROVER, signing_key,
                            max_speed=3.0 * self.env.ugv_params.speed_scale, max_yaw_rate=self.env.ugv_params.turn_rate),
         }
         self.telemetry = {a: VehicleTelemetry(a, v.system_id, self.env, signing_key) for a, v in self.vehicles.items()}
         for v in self.vehicles.values():
-            v.statustext = self._announce
+            v.statustext = self._say
             v.on_request = self._request_handler(v)
+        self.announcer = EpisodeAnnouncer(self.vehicles["uav"].send)  # from the UAV's system id
         self.acting = ("uav",) if stage == 1 else ("uav", "ugv")
         self.tick = 0
         self.episode = -1
@@ -146,8 +171,12 @@ class MineSITL:
     def now_ms(self) -> int:
         return int(round(self.tick * self.dt_ms))
 
-    def _announce(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+    def _say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        """A vehicle's own STATUSTEXT (armed, failsafe, ...), sent from the UAV and printed."""
         self.vehicles["uav"].status(text, severity)
+        self._print(text)
+
+    def _print(self, text: str) -> None:
         if not self.quiet:
             print(f"[sitl {self.now_ms / 1000:8.1f}s] {text}", flush=True)
 
@@ -178,14 +207,14 @@ class MineSITL:
         for v in self.vehicles.values():
             v.reset()
         self.state = "waiting"
-        self._announce(f"ep {self.episode} ready: arm, OFFBOARD to start")
+        self._print(self.announcer.ready(self.episode, "OFFBOARD", self.now_ms))
 
     def _maybe_start(self) -> None:
         vs = [self.vehicles[a] for a in self.acting]
         if all(v.armed and v.offboard for v in vs):
             self.state = "running"
             self.vehicles["uav"].in_flight = True
-            self._announce(f"ep {self.episode} start")
+            self._print(self.announcer.start(self.episode, self.now_ms))
 
     def _step(self) -> None:
         env = self.env
@@ -194,35 +223,23 @@ class MineSITL:
             cmd = self.vehicles[a].command()
             actions[a] = HOLD if cmd is None else cmd
         active = list(env.agents)
-        _, _, term, trunc, _ = env.step(actions)
+        _, _, term, trunc, _ = env.step_commands(actions)
         for a in active:
             if not (term.get(a) or trunc.get(a)):
                 continue
-            v, oc = self.vehicles[a], env.outcome[a]
-            if oc["arrived"]:
-                v.set_mode(px4.MODE_HOLD)
-                self._announce(f"{a} arrived at victim, holding")
-            elif oc["collided"]:
+            v, outcome = self.vehicles[a], agent_outcome(env, a)
+            if outcome is AgentOutcome.COLLIDED:
                 v.crashed, v.armed, v.in_flight = True, False, False
-                v.set_mode(px4.MODE_HOLD)
-                self._announce(f"{a} collided", M.MAV_SEVERITY_CRITICAL)
-            else:
-                v.set_mode(px4.MODE_HOLD)
-                self._announce(f"{a} episode over ({'timeout' if oc['timeout'] else 'cut'}), holding")
+            v.set_mode(px4.MODE_HOLD)
+            self._print(self.announcer.agent_done(a, outcome, self.now_ms))
         if not env.agents:
             self._end()
 
     def _end(self) -> None:
-        env = self.env
-        oc = env.outcome
-        res = {"episode": self.episode, "seed": self.seed + self.episode, "success": bool(env.task_success),
-               "uav_arrived": oc["uav"]["arrived"], "collided": oc["uav"]["collided"] or oc["ugv"]["collided"],
-               "timeout": oc["uav"]["timeout"] or oc["ugv"]["timeout"], "time_s": env.t * env.dt,
-               "victim_branch": env.victim_branch}
+        res = {**episode_result(self.env, self.episode, self.seed + self.episode),
+               "victim_branch": self.env.victim_branch}
         self.results.append(res)
-        tag = lambda a: "arr" if oc[a]["arrived"] else ("col" if oc[a]["collided"] else "tmo")  # noqa: E731
-        self._announce(f"ep {self.episode} end {'ok' if res['success'] else 'fail'} uav={tag('uav')} "
-                       f"ugv={tag('ugv') if self.stage == 2 else '-'} t={res['time_s']:.1f}")
+        self._print(announce_end(self.announcer, self.env, res, self.now_ms))
         self.state = "ended"
         self.end_tick = self.tick
 
@@ -307,7 +324,8 @@ class MineSITL:
         n = len(self.results)
         k = sum(r["success"] for r in self.results)
         lo, hi = wilson_interval(k, n)
-        return {"layout": self.env.layout.name, "stage": self.stage, "seed": self.seed, "episodes": n,
+        layout = self.env.layout.name if self.env_config.randomize == "none" else self.env_config.layout
+        return {"layout": layout, "env": self.env_config.to_dict(), "stage": self.stage, "seed": self.seed, "episodes": n,
                 "success_rate": k / n if n else None, "ci95": [lo, hi],
                 "uav_arrival_rate": sum(r["uav_arrived"] for r in self.results) / n if n else None,
                 "refused": {a: dict(v.refused) for a, v in self.vehicles.items()},
@@ -318,7 +336,7 @@ class MineSITL:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m deploy.sitl", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--layout", default="original", help="builtin layout or YAML file (default: %(default)s)")
+    add_env_arguments(ap, layout_help="builtin layout or YAML file (default: original)")
     ap.add_argument("--seed", type=int, default=0, help="episode k uses seed SEED+k (default: %(default)s)")
     ap.add_argument("--uav", default="udpout:127.0.0.1:14540", help="UAV link (default: %(default)s)")
     ap.add_argument("--ugv", default="udpout:127.0.0.1:14541", help="UGV link (default: %(default)s)")
@@ -332,17 +350,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no announcements on stdout")
     args = ap.parse_args(argv)
     try:
-        from minesar.sim import load_layout
-        load_layout(args.layout)
+        env = env_from_arguments(args)
         key = read_signing_key(args.signing_key) if args.signing_key else None
-        sitl = MineSITL(args.layout, args.seed, args.uav, args.ugv, args.speed, args.lockstep, key, args.episodes,
+        sitl = MineSITL(env, args.seed, args.uav, args.ugv, args.speed, args.lockstep, key, args.episodes,
                         args.stage, args.quiet)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
     stop_on_signals(sitl)
-    print(f"sitl: {args.layout}, UAV sys 1 -> {args.uav}, UGV sys 2 -> {args.ugv}, "
+    print(f"sitl: {env.describe()}, UAV sys {UAV_SYSTEM_ID} -> {args.uav}, UGV sys {UGV_SYSTEM_ID} -> {args.ugv}, "
           f"{'lockstep ' if args.lockstep else ''}speed {args.speed:g}x", flush=True)
     summary = sitl.run()
     if args.json:

@@ -10,7 +10,8 @@ What it enforces, as PX4 does on its offboard link:
 - With a signing key every incoming frame must carry a valid MAVLink 2 signature; the rest is
   refused and counted by reason (``unsigned``, ``bad_signature``, ...), never acted on.
 - UAV setpoints go through ``CommandDecoder``, the decoder the training env uses; UGV setpoints
-  are SET_POSITION_TARGET_LOCAL_NED with a body-frame velocity and a yaw rate.
+  are SET_POSITION_TARGET_LOCAL_NED with a body-frame velocity and a yaw rate, decoded by
+  ``minesar.mavlink.ugv_setpoint`` (the bridge's encoder's counterpart).
 - Ground stations: the parameter protocol (``deploy.params``) over the vehicle's real settings
   (``COM_OF_LOSS_T``, rate / speed limits, ...); MISSION_REQUEST_LIST answered with MISSION_COUNT 0
   (no missions), a mission upload refused (MISSION_ACK UNSUPPORTED).
@@ -29,12 +30,11 @@ from deploy.link import UdpLink
 from deploy.params import Param, ParamServer
 from minesar.mavlink import FrameReader, FrameWriter
 from minesar.mavlink.commands import CommandDecoder, RateThrustCommand
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT
+from minesar.mavlink.ugv_setpoint import SetpointRefused, decode_ugv_setpoint
 from minesar.sim.ugv import UGVVelocity
 
 M = mavlink2
-_BODY_FRAMES = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD)
-_POS_IGNORE = 1 | 2 | 4
-_YAW_RATE_IGNORE = 2048
 MOTORS_OFF = RateThrustCommand(0.0, 0.0, 0.0, 0.0)
 _S = M  # SYS_STATUS sensor bits: only what the simulated vehicle really has (docs/deploy.md)
 _UAV_SENSORS = (_S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -53,15 +53,15 @@ _NO_FAILURE = _S.MAV_SYS_STATUS_GEOFENCE
 
 
 class Vehicle:
-    """A MAVLink vehicle (system ``system_id``, component 1) on one UDP link."""
+    """A MAVLink vehicle (system ``system_id``, the autopilot component) on one UDP link."""
 
     def __init__(self, name: str, link: UdpLink, system_id: int, mav_type: int, signing_key: bytes | None = None,
                  loss_timeout_s: float = 0.5, max_speed: float = 3.0, max_yaw_rate: float = 1.0) -> None:
         self.name, self.link, self.system_id, self.mav_type = name, link, system_id, mav_type
-        self.writer = FrameWriter(system_id, 1, signing_key)
+        self.writer = FrameWriter(system_id, AUTOPILOT_COMPONENT, signing_key)
         self.reader = FrameReader(signing_key)
         self.refused: Counter[str] = self.reader.rejected  # frames and commands refused, by reason
-        self.decoder = CommandDecoder(target_system=system_id, target_component=1)  # frames already authenticated
+        self.decoder = CommandDecoder(target_system=system_id, target_component=AUTOPILOT_COMPONENT)  # frames already authenticated
         self.loss_timeout_ms = loss_timeout_s * 1000.0
         self.max_speed, self.max_yaw_rate = max_speed, max_yaw_rate
         self.speed_limit, self.yaw_rate_limit = max_speed, max_yaw_rate  # UGV: settable, within the physical maxima
@@ -153,7 +153,7 @@ class Vehicle:
                 self._ftp_nak(m)
         elif t.startswith(("PARAM_", "MISSION_")):
             if getattr(m, "target_system", 0) not in (0, self.system_id) \
-                    or getattr(m, "target_component", 0) not in (0, 1):
+                    or getattr(m, "target_component", 0) not in (0, AUTOPILOT_COMPONENT):
                 return
             if not self.params.handle(m):
                 self._mission(m)
@@ -181,19 +181,13 @@ class Vehicle:
         self.accepted_setpoints += 1
 
     def _ugv_setpoint(self, m: mavlink2.MAVLink_message) -> UGVVelocity | None:
-        if m.target_system != self.system_id:
-            self.refused["wrong_target"] += 1
-        elif m.coordinate_frame not in _BODY_FRAMES:
-            self.refused["wrong_frame"] += 1
-        elif m.type_mask & _POS_IGNORE != _POS_IGNORE or m.type_mask & 0b111000:
-            self.refused["wrong_type_mask"] += 1  # position or ignored velocity: not a velocity setpoint
-        elif not all(math.isfinite(v) for v in (m.vx, m.vy, m.vz, m.yaw_rate)):
-            self.refused["nonfinite"] += 1
-        else:
-            rate = 0.0 if m.type_mask & _YAW_RATE_IGNORE else m.yaw_rate
-            speed = max(-self.max_speed, min(self.max_speed, m.vx))  # a unicycle: vy, vz cannot be followed
-            return UGVVelocity(speed, max(-self.max_yaw_rate, min(self.max_yaw_rate, rate)))
-        return None
+        try:
+            sp = decode_ugv_setpoint(m, self.system_id)
+        except SetpointRefused as e:
+            self.refused[e.reason] += 1
+            return None
+        speed = max(-self.max_speed, min(self.max_speed, sp.forward_m_s))  # a unicycle: vy, vz cannot be followed
+        return UGVVelocity(speed, max(-self.max_yaw_rate, min(self.max_yaw_rate, sp.yaw_rate_rad_s)))
 
     def _mission(self, m: mavlink2.MAVLink_message) -> None:
         """No missions (of any type: mission, fence, rally): an empty list, uploads refused."""

@@ -55,22 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-tensorboard", action="store_true",
                     help="do not write TensorBoard events (written beside metrics.jsonl when tensorboard is installed)")
     e = ap.add_argument_group("the env (override the config's env: section; actors take it from the learner)")
-    e.add_argument("--layout", default=None, help="builtin layout or YAML file (default: the config's env.layout)")
-    rnd = e.add_mutually_exclusive_group()
-    rnd.add_argument("--randomize-obstacles", action="store_const", dest="randomize", const="obstacles",
-                     help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
-                          "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
-    rnd.add_argument("--randomize-layout", action="store_const", dest="randomize", const="layout",
-                     help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
-    rnd.add_argument("--randomize-mine", action="store_const", dest="randomize", const="mine",
-                     help="every episode a new mine: tunnel length, width, height, fork and target angles, branch "
-                          "width and length, victim place, obstacles and start poses (minesar.sim.layout.random_mine)")
-    rnd.add_argument("--no-randomize", action="store_const", dest="randomize", const="none",
-                     help="the layout as it is, every episode (whatever the config says)")
-    e.add_argument("--randomize-vehicle", action="store_true", default=None,
-                   help="every episode draws a vehicle: lidar noise and dropouts, mass (so hover thrust), rate-loop "
-                        "lag, 0-2 steps of control latency (minesar.sim.vehicle_noise; with a layout randomisation "
-                        "or alone)")
+    from minesar.sim.env_config import add_env_arguments
+    add_env_arguments(e, layout_help="builtin layout or YAML file (default: the config's env.layout)")
     g = ap.add_argument_group("in-process training")
     g.add_argument("--local", action="store_true", help="run envs in worker processes on this machine")
     procs, per = default_layout()
@@ -113,14 +99,8 @@ def load_run_config(args: argparse.Namespace):
         cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, single_stage=True))
     if args.stage1_only:
         cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, promote=False))
-    env = cfg.env
-    if args.layout is not None:
-        env = env.replace(layout=args.layout)
-    if args.randomize is not None and args.randomize != env.randomize:
-        env = env.replace(randomize=args.randomize, ranges={})  # the config's ranges were another generator's
-    if args.randomize_vehicle:
-        env = env.replace(randomize_vehicle=True)
-    cfg = dataclasses.replace(cfg, env=env)
+    from minesar.sim.env_config import env_from_arguments
+    cfg = dataclasses.replace(cfg, env=env_from_arguments(args, cfg.env))
     if args.no_curiosity:
         cfg = dataclasses.replace(cfg, agents={a: dataclasses.replace(c, curiosity_enabled=False)
                                                for a, c in cfg.agents.items()})

@@ -15,11 +15,17 @@ Episode rules (the paper leaves these open; decided here):
 - Every UAV action is packed into a MAVLink 2 SET_ATTITUDE_TARGET and decoded by the
   simulated autopilot before it reaches the dynamics (``mavlink=False`` bypasses the
   bytes, for measuring their cost only).
-- Besides policy actions, ``step`` takes what an autopilot executes, so the SITL vehicles
-  (``deploy.sitl``) drive this same env: for the UAV a ``RateThrustCommand`` already decoded
-  from a received SET_ATTITUDE_TARGET, for the UGV a ``UGVVelocity`` (body speed + yaw rate,
-  from SET_POSITION_TARGET_LOCAL_NED), and for either ``HOLD``: the autopilot holds position
-  (failsafe, HOLD mode), the vehicle does not move.
+- Two entries, as PettingZoo splits a base world from its thin API class (multiwalker_base.py
+  and multiwalker.py), here as two methods of one class over one private ``_advance``:
+  ``step`` is the PettingZoo API and takes exactly the declared action spaces (anything else,
+  an autopilot command included, is a ValueError); ``step_commands`` is the world's entry for
+  what autopilots execute, so the SITL vehicles (``deploy.sitl``, ``deploy.mine_json``) drive
+  this same env: for the UAV a ``RateThrustCommand`` already decoded from a received
+  SET_ATTITUDE_TARGET, for the UGV a ``UGVVelocity`` (body speed + yaw rate, from
+  SET_POSITION_TARGET_LOCAL_NED), and for either ``HOLD``: the autopilot holds position
+  (failsafe, HOLD mode), the vehicle does not move. ``sensors(agent)`` is the public sensing
+  side: the readings observations are built from, in metres and radians
+  (``minesar.sim.readings``), what the SITLs stream as telemetry.
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ from pettingzoo import ParallelEnv
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
 from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, range_overrides, load_layout, random_layout, random_mine
+from minesar.sim.readings import UAVReadings, UGVReadings
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
@@ -238,34 +245,36 @@ class MineEnv(ParallelEnv):
     def _dist(self, x: float, y: float) -> float:
         return math.hypot(x - self.victim[0], y - self.victim[1])
 
-    def _check_actions(self, actions: dict) -> dict:
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions: expected a dict keyed by agent, got {type(actions).__name__}")
-        for a in actions:
+    def _check_agents(self, given: Any, what: str) -> None:
+        if not isinstance(given, dict):
+            raise ValueError(f"{what}: expected a dict keyed by agent, got {type(given).__name__}")
+        for a in given:
             if a not in self.possible_agents:
-                raise ValueError(f"actions: unknown agent {a!r} (agents: {self.possible_agents})")
+                raise ValueError(f"{what}: unknown agent {a!r} (agents: {self.possible_agents})")
         for a in self.agents:
-            if a not in actions:
-                raise ValueError(f"actions[{a!r}]: missing action for an active agent")
+            if a not in given:
+                raise ValueError(f"{what}[{a!r}]: missing for an active agent")
+
+    def _check_actions(self, actions: dict) -> dict:
+        """Policy actions, exactly the declared action spaces: UAV 4 finite numbers (clipped to
+        [-1, 1]), UGV one Table I index. An autopilot command is refused here: it is a world
+        command (``step_commands``), not an action."""
+        self._check_agents(actions, "actions")
         out: dict[str, Any] = {}
+        for a in self.agents:
+            raw = actions[a]
+            if raw is HOLD or isinstance(raw, (RateThrustCommand, UGVVelocity)):
+                raise ValueError(f"actions[{a!r}]: {raw!r} is an autopilot command, not in the action space "
+                                 f"{self.action_spaces[a]}; world commands go through step_commands()")
         if "uav" in self.agents:
-            raw = actions["uav"]
-            if raw is HOLD or isinstance(raw, RateThrustCommand):
-                out["uav"] = raw
-            else:
-                act = np.asarray(raw, dtype=np.float64)
-                if act.shape != (4,):
-                    raise ValueError(f"actions['uav']: expected shape (4,), got {act.shape}")
-                if not np.all(np.isfinite(act)):
-                    raise ValueError(f"actions['uav']: non-finite values {act.tolist()}")
-                out["uav"] = np.clip(act, -1.0, 1.0)
+            act = np.asarray(actions["uav"], dtype=np.float64)
+            if act.shape != (4,):
+                raise ValueError(f"actions['uav']: expected shape (4,), got {act.shape}")
+            if not np.all(np.isfinite(act)):
+                raise ValueError(f"actions['uav']: non-finite values {act.tolist()}")
+            out["uav"] = np.clip(act, -1.0, 1.0)
         if "ugv" in self.agents:
             raw = actions["ugv"]
-            if raw is HOLD or isinstance(raw, UGVVelocity):
-                if isinstance(raw, UGVVelocity) and not (math.isfinite(raw.speed) and math.isfinite(raw.yaw_rate)):
-                    raise ValueError(f"actions['ugv']: non-finite velocity {raw!r}")
-                out["ugv"] = raw
-                return out
             arr = np.asarray(raw)
             if arr.shape not in ((), (1,)) or arr.dtype.kind not in "iu":
                 if arr.shape in ((), (1,)) and arr.dtype.kind == "f" and np.isfinite(arr).all() and float(arr.reshape(-1)[0]).is_integer():
@@ -277,6 +286,28 @@ class MineEnv(ParallelEnv):
                 raise ValueError(f"actions['ugv']: {v} is outside 0..{UGV_NUM_ACTIONS - 1}")
             out["ugv"] = v
         return out
+
+    def _check_commands(self, commands: dict) -> dict:
+        """World commands: what each vehicle's autopilot executes this step."""
+        self._check_agents(commands, "commands")
+        for a in self.agents:
+            c = commands[a]
+            if c is HOLD:
+                continue
+            if a == "uav":
+                if not isinstance(c, RateThrustCommand):
+                    raise ValueError(f"commands['uav']: expected HOLD or a RateThrustCommand, got {c!r}")
+                vals = (c.roll_rate, c.pitch_rate, c.yaw_rate, c.thrust)
+                if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+                    raise ValueError(f"commands['uav']: non-finite command {c!r}")
+                if not 0.0 <= c.thrust <= 1.0:
+                    raise ValueError(f"commands['uav']: thrust {c.thrust!r} outside 0..1")
+            else:
+                if not isinstance(c, UGVVelocity):
+                    raise ValueError(f"commands['ugv']: expected HOLD or a UGVVelocity, got {c!r}")
+                if not (math.isfinite(c.speed) and math.isfinite(c.yaw_rate)):
+                    raise ValueError(f"commands['ugv']: non-finite velocity {c!r}")
+        return {a: commands[a] for a in self.agents}
 
     def _uav_command(self, action: np.ndarray) -> RateThrustCommand:
         cmd = action_to_command(action, self.command_scales)
@@ -290,9 +321,22 @@ class MineEnv(ParallelEnv):
         return got[-1]
 
     def step(self, actions: dict):
+        """PettingZoo's step: one action per active agent, from its declared action space."""
         if not self.agents:
             raise ValueError("step() called on a finished episode: call reset() first")
-        acts = self._check_actions(actions)
+        return self._advance(self._check_actions(actions))
+
+    def step_commands(self, commands: dict):
+        """The world's step driven by the vehicles' autopilots (the SITLs, ``deploy.sitl``): per
+        active agent ``HOLD`` (the autopilot holds: no motion), for the UAV a `RateThrustCommand`
+        (decoded from a received SET_ATTITUDE_TARGET), for the UGV a `UGVVelocity` (from
+        SET_POSITION_TARGET_LOCAL_NED). Same episode rules, rewards and returns as ``step``."""
+        if not self.agents:
+            raise ValueError("step_commands() called on a finished episode: call reset() first")
+        return self._advance(self._check_commands(commands))
+
+    def _advance(self, acts: dict):
+        """One control tick of the world with checked actions or commands (``acts``)."""
         L, W, P, R = self.layout, self.world, self.uav_params, self.rewards
         dt = self.dt
         self.t += 1
@@ -374,8 +418,11 @@ class MineEnv(ParallelEnv):
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         return obs, rewards, term, trunc, infos
 
-    # ------------------------------------------------------------------ observations
-    def _observe(self, agent: str) -> np.ndarray:
+    # ------------------------------------------------------------------ sensing
+    def _ranges(self, agent: str) -> tuple[Any, ...]:
+        """The agent's beams now, as fractions of their range (1 = nothing within range): UAV
+        (forward, down, victim flags), UGV (lidar,). A randomised vehicle's sensor noise is drawn
+        here, so each call is one reading."""
         L, W = self.layout, self.world
         if agent == "uav":
             u = self.uav
@@ -390,13 +437,47 @@ class MineEnv(ParallelEnv):
                 forward, _ = self._sense(forward, L.uav_forward_range)
                 down, lost = self._sense(down, L.uav_down_range)
                 victim = [0.0 if gone else f for f, gone in zip(victim, lost)]  # no return, no detection
-            return uav_observation(forward, down, victim, (u.x, u.y, alt), (u.qw, u.qx, u.qy, u.qz),
-                                   self.uav_prev_action)
-        g, u = self.ugv, self.uav
+            return forward, down, victim
+        if agent != "ugv":
+            raise ValueError(f"agent: {agent!r} is not one of {self.possible_agents}")
+        g = self.ugv
         ranges = W.lidar(g.x, g.y, g.yaw, _UGV, L.ugv_lidar_range, L.ugv_lidar_height)
         if self.vehicle is not None:
             ranges, _ = self._sense(ranges, L.ugv_lidar_range)
+        return (ranges,)
+
+    def _observe(self, agent: str) -> np.ndarray:
+        if agent == "uav":
+            u = self.uav
+            forward, down, victim = self._ranges("uav")
+            return uav_observation(forward, down, victim, (u.x, u.y, u.altitude), (u.qw, u.qx, u.qy, u.qz),
+                                   self.uav_prev_action)
+        g, u = self.ugv, self.uav
+        (ranges,) = self._ranges(agent)
         return ugv_observation(ranges, (g.x, g.y), g.yaw, (u.x, u.y), self.ugv_prev_action)
+
+    def sensors(self, agent: str) -> UAVReadings | UGVReadings:
+        """What ``agent``'s sensors and estimator read now, in metres and radians: the readings its
+        observation is built from (one reading: a randomised vehicle's noise is drawn anew)."""
+        L = self.layout
+        if agent == "uav":
+            forward, down, victim = self._ranges("uav")
+            u = self.uav
+            w, x, y, z = u.qw, u.qx, u.qy, u.qz
+            fr, dr = L.uav_forward_range, L.uav_down_range
+            return UAVReadings(
+                forward_ranges_m=tuple(float(f) * fr for f in forward), forward_max_range_m=fr,
+                down_ranges_m=tuple(float(d) * dr for d in down), down_max_range_m=dr,
+                down_victim=tuple(bool(v > 0.5) for v in victim),
+                position_m=(u.x, u.y, u.z), velocity_m_s=(u.vx, u.vy, u.vz), quaternion=(w, x, y, z),
+                body_rates_rad_s=(u.p, u.q, u.r),
+                roll_rad=math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+                pitch_rad=math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))), yaw_rad=u.yaw)
+        (ranges,) = self._ranges(agent)
+        g, lr = self.ugv, L.ugv_lidar_range
+        c, s = math.cos(g.yaw), math.sin(g.yaw)
+        return UGVReadings(ranges_m=tuple(float(r) * lr for r in ranges), max_range_m=lr, position_m=(g.x, g.y, 0.0),
+                           velocity_m_s=(g.speed * c, g.speed * s, 0.0), yaw_rad=g.yaw, forward_speed_m_s=g.speed)
 
     @property
     def task_success(self) -> bool:

@@ -218,3 +218,41 @@ class EnvConfig:
         return [f"{k}={_plain(v)!r} (the learner's run: {mine[k]!r})" for k, v in given.items()
                 if k in mine and k != "layout_spec" and _plain(v) != mine[k]]
 
+
+
+# ---------------------------------------------------------------------- command line
+def add_env_arguments(parser: Any, layout_help: str = "builtin layout or YAML file") -> None:
+    """The env flags every command that builds an env from an `EnvConfig` shares (the learner,
+    ``deploy.sitl``, ``deploy.mine_json``): ``--layout``, one of ``--randomize-obstacles`` /
+    ``--randomize-layout`` / ``--randomize-mine`` / ``--no-randomize``, ``--randomize-vehicle``.
+    Each defaults to None (not given); `env_from_arguments` applies the given ones to a base env."""
+    parser.add_argument("--layout", default=None, help=layout_help)
+    rnd = parser.add_mutually_exclusive_group()
+    rnd.add_argument("--randomize-obstacles", action="store_const", dest="randomize", const="obstacles",
+                     help="the paper's protocol: the layout's geometry kept, obstacles, victim distance and start "
+                          "poses redrawn every episode (minesar.sim.layout.jitter_layout)")
+    rnd.add_argument("--randomize-layout", action="store_const", dest="randomize", const="layout",
+                     help="a new seeded random layout (width, fork angle, target angle, obstacles) every episode")
+    rnd.add_argument("--randomize-mine", action="store_const", dest="randomize", const="mine",
+                     help="every episode a new mine: tunnel length, width, height, fork and target angles, branch "
+                          "width and length, victim place, obstacles and start poses (minesar.sim.layout.random_mine)")
+    rnd.add_argument("--no-randomize", action="store_const", dest="randomize", const="none",
+                     help="the layout as it is, every episode (whatever the config says)")
+    parser.add_argument("--randomize-vehicle", action="store_true", default=None,
+                        help="every episode draws a vehicle: lidar noise and dropouts, mass (so hover thrust), "
+                             "rate-loop lag, 0-2 steps of control latency (minesar.sim.vehicle_noise; with a layout "
+                             "randomisation or alone)")
+
+
+def env_from_arguments(args: Any, base: EnvConfig | None = None) -> EnvConfig:
+    """``base`` (default: the original layout, fixed) with the env flags ``args`` gave
+    (`add_env_arguments`), validated; EnvConfigError names the bad one."""
+    env = base if base is not None else EnvConfig().validate()
+    if getattr(args, "layout", None) is not None:
+        env = env.replace(layout=args.layout)
+    randomize = getattr(args, "randomize", None)
+    if randomize is not None and randomize != env.randomize:
+        env = env.replace(randomize=randomize, ranges={})  # the base's ranges were another generator's
+    if getattr(args, "randomize_vehicle", None):
+        env = env.replace(randomize_vehicle=True)
+    return env

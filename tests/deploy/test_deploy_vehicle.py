@@ -8,7 +8,7 @@ from pymavlink.dialects.v20 import common as M
 
 from deploy import px4
 from deploy.link import UdpLink
-from deploy.manifest import UGV_FRAME, UGV_TYPE_MASK
+from minesar.mavlink.ugv_setpoint import UGV_FRAME, UGV_TYPE_MASK
 from deploy.vehicle import MOTORS_OFF, Vehicle
 from minesar.mavlink import FrameReader, FrameWriter
 from minesar.mavlink.commands import CommandEncoder, RateThrustCommand

@@ -94,3 +94,35 @@ def test_eval_uses_the_recorded_env_of_new_and_old_runs(tmp_path):
     assert recorded_env("models/dr-full-v2").randomize == "mine" and recorded_env("models/dr-full-v2").randomize_vehicle
     assert recorded_env(tmp_path) is None
     assert legacy_env("complex") == EnvConfig(layout="complex")
+
+
+def test_the_sitls_take_the_learners_env_flags():
+    """deploy.sitl and deploy.mine_json parse the env with the learner's shared flags
+    (add_env_arguments), so every env the learner trains in can be flown."""
+    from deploy import mine_json, sitl
+    from minesar.sim.env_config import add_env_arguments, env_from_arguments
+    import argparse
+    ap = argparse.ArgumentParser()
+    add_env_arguments(ap)
+    assert env_from_arguments(ap.parse_args([])) == EnvConfig().validate()
+    got = env_from_arguments(ap.parse_args(["--layout", "complex", "--randomize-obstacles", "--randomize-vehicle"]))
+    assert got == EnvConfig(layout="complex", randomize="obstacles", randomize_vehicle=True)
+    base = EnvConfig(randomize="mine", ranges={"pillars": [3, 8]}).validate()
+    assert env_from_arguments(ap.parse_args(["--randomize-layout"]), base).ranges == {}
+    assert env_from_arguments(ap.parse_args(["--no-randomize"]), base).randomize == "none"
+    with pytest.raises(EnvConfigError, match="env.layout"):
+        env_from_arguments(ap.parse_args(["--layout", "no-such-layout"]))
+    import contextlib
+    import io
+    learner_help = build_parser().format_help()
+    for mod in (sitl, mine_json):
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
+            mod.main(["--help"])
+        for flag in ("--layout", "--randomize-obstacles", "--randomize-layout", "--randomize-mine", "--no-randomize",
+                     "--randomize-vehicle"):
+            assert flag in out.getvalue() and flag in learner_help, (mod.__name__, flag)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert sitl.main(["--layout", "no-such-layout"]) == 2
+    assert "env.layout" in err.getvalue()

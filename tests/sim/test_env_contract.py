@@ -1,6 +1,7 @@
 """minesar.sim.env's contract, field by field: spaces, reset state, the autopilot-level
-inputs (HOLD, velocity and rate/thrust setpoints), collision and arrival thresholds, return
-bookkeeping and every refusal. Written to kill mutants (scripts/mutation.sh env)."""
+inputs of step_commands (HOLD, velocity and rate/thrust setpoints), step taking exactly its
+action spaces, the SI sensor readings, collision and arrival thresholds, return bookkeeping
+and every refusal. Written to kill mutants (scripts/mutation.sh env)."""
 from __future__ import annotations
 
 import math
@@ -8,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from minesar.mavlink.commands import CommandScales, RateThrustCommand, command_to_action
+from minesar.mavlink.commands import CommandScales, RateThrustCommand, action_to_command, command_to_action
 from minesar.sim import make_env
 from minesar.sim.env import HOLD, MineEnv, _table_index
 from minesar.sim.spec import OBS_SLICES, UGV_ACTIONS, UGV_NUM_ACTIONS
@@ -131,7 +132,7 @@ def test_hold_freezes_both_vehicles():
     env.step({"uav": np.array([0.5, 0.3, 0.2, 0.4], np.float32), "ugv": 4})   # get both moving
     u0, g0 = (env.uav.x, env.uav.y, env.uav.altitude), (env.ugv.x, env.ugv.y)
     assert env.ugv.speed != 0.0
-    env.step({"uav": HOLD, "ugv": HOLD})
+    env.step_commands({"uav": HOLD, "ugv": HOLD})
     assert (env.uav.x, env.uav.y, env.uav.altitude) == u0 and (env.ugv.x, env.ugv.y) == g0
     assert (env.uav.vx, env.uav.vy, env.uav.vz, env.uav.p, env.uav.q, env.uav.r) == (0.0,) * 6
     assert env.ugv.speed == 0.0
@@ -143,26 +144,26 @@ def test_ugv_velocity_setpoint_drives_like_the_table():
     i = 4                                  # 3 m/s straight on
     speed, turn = UGV_ACTIONS[i]
     v = UGVVelocity(speed * env.ugv_params.speed_scale, turn * env.ugv_params.turn_rate)
-    env.step({"uav": HOLD, "ugv": v})
-    ref.step({"uav": HOLD, "ugv": i})
+    env.step_commands({"uav": HOLD, "ugv": v})
+    ref.step({"uav": HOVER, "ugv": i})  # the UAV hovers there: only the UGV is compared
     assert (env.ugv.x, env.ugv.y, env.ugv.yaw) == pytest.approx((ref.ugv.x, ref.ugv.y, ref.ugv.yaw))
     assert env.ugv_prev_action == i == _table_index(v, env.ugv_params)
     s = UGVState(0.0, 0.0)
     ugv_move(s, 1.0, 0.0, 0.5)
     assert (s.x, s.y) == pytest.approx((0.5, 0.0))
     odd = UGVVelocity(0.37, 0.01)                      # not a Table I action
-    env.step({"uav": HOLD, "ugv": odd})
+    env.step_commands({"uav": HOLD, "ugv": odd})
     assert env.ugv_prev_action == -1 == _table_index(odd, env.ugv_params)
 
 
 def test_rate_thrust_command_sets_prev_action():
     env = env2(4)
     cmd = RateThrustCommand(0.1, -0.2, 0.05, env.command_scales.hover_thrust)
-    env.step({"uav": cmd, "ugv": HOLD})
+    env.step_commands({"uav": cmd, "ugv": HOLD})
     assert np.allclose(env.uav_prev_action, command_to_action(cmd, env.command_scales))
     assert env._last_cmd == cmd
     act = np.array([0.1, 0.2, -0.3, 0.25], np.float32)
-    env.step({"uav": act, "ugv": HOLD})
+    env.step({"uav": act, "ugv": 0})
     assert env.uav_prev_action.dtype == np.float32 and np.allclose(env.uav_prev_action, act, atol=1e-6)
 
 
@@ -170,7 +171,7 @@ def test_rate_thrust_command_sets_prev_action():
 def test_ceiling_is_a_collision():
     env = env2(1)
     for _ in range(300):
-        obs, rew, term, trunc, info = env.step({"uav": np.array([0, 0, 0, 1.0], np.float32), "ugv": HOLD})
+        obs, rew, term, trunc, info = env.step_commands({"uav": RateThrustCommand(0, 0, 0, 1.0), "ugv": HOLD})
         if term["uav"]:
             break
     u, P = env.uav, env.uav_params
@@ -182,7 +183,7 @@ def test_floor_contact_counts_at_zero_clearance():
     env = env2(1)
     env.uav.z = -(env.uav_params.half_height + 1e-3)        # just above the floor (z is down), falling
     env.uav.vz = 0.0
-    obs, rew, term, trunc, info = env.step({"uav": np.array([0, 0, 0, -1.0], np.float32), "ugv": HOLD})
+    obs, rew, term, trunc, info = env.step_commands({"uav": RateThrustCommand(0, 0, 0, 0.0), "ugv": HOLD})
     assert env.outcome["uav"]["collided"] and term["uav"] and rew["uav"] < -6000
 
 
@@ -192,7 +193,7 @@ def test_arrival_is_strictly_inside_theta_1():
         vx, vy = env.victim
         r = env.layout.theta_1 * inside
         env.uav.x, env.uav.y = vx - r, vy
-        obs, rew, term, trunc, info = env.step({"uav": HOLD, "ugv": HOLD})
+        obs, rew, term, trunc, info = env.step_commands({"uav": HOLD, "ugv": HOLD})
         assert env.outcome["uav"]["arrived"] is expect and term["uav"] is expect
         if expect:
             assert rew["uav"] > 6000 and env.agents == ["ugv"]
@@ -202,7 +203,7 @@ def test_arrived_uav_holds_still_over_the_victim():
     env = env2(2)
     vx, vy = env.victim
     env.uav.x, env.uav.y = vx - 0.5 * env.layout.theta_1, vy
-    env.step({"uav": np.array([0.0, 0.5, 0.0, 0.6], np.float32), "ugv": HOLD})
+    env.step_commands({"uav": action_to_command([0.0, 0.5, 0.0, 0.6], env.command_scales), "ugv": HOLD})
     assert env.outcome["uav"]["arrived"] and (env.uav.vx, env.uav.vy, env.uav.vz) == (0.0, 0.0, 0.0)
 
 
@@ -228,8 +229,8 @@ def test_ugv_reward_sees_its_distance_to_the_uav():
         env.uav.x, env.uav.y = env.ugv.x + dx, env.ugv.y + 0.2   # the UAV just ahead (no follow penalty)
         if env is far:
             env.uav.x, env.uav.y = env.ugv.x + env.layout.theta_2 + 1.0, env.ugv.y
-    r_near = near.step({"uav": HOLD, "ugv": HOLD})[1]["ugv"]
-    r_far = far.step({"uav": HOLD, "ugv": HOLD})[1]["ugv"]
+    r_near = near.step_commands({"uav": HOLD, "ugv": HOLD})[1]["ugv"]
+    r_far = far.step_commands({"uav": HOLD, "ugv": HOLD})[1]["ugv"]
     assert r_near - r_far == pytest.approx(near.rewards.ugv_distance)
 
 
@@ -237,15 +238,19 @@ def test_ugv_reward_sees_its_distance_to_the_uav():
 @pytest.mark.parametrize("actions,match", [
     ([1, 2], "actions: expected a dict keyed by agent, got list"),
     ({"uav": HOVER, "ugv": 0, "tank": 1}, "unknown agent 'tank'"),
-    ({"uav": HOVER}, r"actions\['ugv'\]: missing action for an active agent"),
+    ({"uav": HOVER}, r"actions\['ugv'\]: missing for an active agent"),
     ({"uav": np.zeros(3), "ugv": 0}, r"actions\['uav'\]: expected shape \(4,\), got \(3,\)"),
     ({"uav": np.array([0, np.nan, 0, 0]), "ugv": 0}, r"actions\['uav'\]: non-finite values"),
     ({"uav": HOVER, "ugv": 8}, r"actions\['ugv'\]: 8 is outside 0..7"),
     ({"uav": HOVER, "ugv": -1}, r"actions\['ugv'\]: -1 is outside 0..7"),
     ({"uav": HOVER, "ugv": 2.5}, r"actions\['ugv'\]: expected one integer in 0..7, got 2.5"),
     ({"uav": HOVER, "ugv": np.array([1, 2])}, r"expected one integer in 0..7"),
-    ({"uav": HOVER, "ugv": UGVVelocity(math.inf, 0.0)}, r"actions\['ugv'\]: non-finite velocity"),
-    ({"uav": HOVER, "ugv": UGVVelocity(1.0, math.nan)}, r"actions\['ugv'\]: non-finite velocity"),
+    # autopilot commands are world commands, not actions: step takes only its action spaces
+    ({"uav": HOLD, "ugv": 0}, r"actions\['uav'\]: HOLD is an autopilot command, not in the action space Box.*"
+                             r"step_commands"),
+    ({"uav": HOVER, "ugv": HOLD}, r"actions\['ugv'\]: HOLD is an autopilot command.*Discrete\(8\)"),
+    ({"uav": RateThrustCommand(0, 0, 0, 0.5), "ugv": 0}, r"actions\['uav'\]: RateThrustCommand.*autopilot command"),
+    ({"uav": HOVER, "ugv": UGVVelocity(1.0, 0.0)}, r"actions\['ugv'\]: UGVVelocity.*autopilot command"),
 ])
 def test_bad_actions_are_refused_with_a_clear_message(actions, match):
     env = env2(0)
@@ -253,19 +258,87 @@ def test_bad_actions_are_refused_with_a_clear_message(actions, match):
         env.step(actions)
 
 
+@pytest.mark.parametrize("commands,match", [
+    ([HOLD], "commands: expected a dict keyed by agent, got list"),
+    ({"uav": HOLD, "ugv": HOLD, "tank": HOLD}, "unknown agent 'tank'"),
+    ({"uav": HOLD}, r"commands\['ugv'\]: missing for an active agent"),
+    ({"uav": HOVER, "ugv": HOLD}, r"commands\['uav'\]: expected HOLD or a RateThrustCommand"),
+    ({"uav": HOLD, "ugv": 3}, r"commands\['ugv'\]: expected HOLD or a UGVVelocity"),
+    ({"uav": UGVVelocity(1.0, 0.0), "ugv": HOLD}, r"commands\['uav'\]: expected HOLD or a RateThrustCommand"),
+    ({"uav": RateThrustCommand(0, 0, 0, 0.5), "ugv": RateThrustCommand(0, 0, 0, 0.5)},
+     r"commands\['ugv'\]: expected HOLD or a UGVVelocity"),
+    ({"uav": RateThrustCommand(math.nan, 0, 0, 0.5), "ugv": HOLD}, r"commands\['uav'\]: non-finite command"),
+    ({"uav": RateThrustCommand(0, 0, 0, 1.5), "ugv": HOLD}, r"commands\['uav'\]: thrust 1.5 outside 0..1"),
+    ({"uav": HOLD, "ugv": UGVVelocity(math.inf, 0.0)}, r"commands\['ugv'\]: non-finite velocity"),
+    ({"uav": HOLD, "ugv": UGVVelocity(1.0, math.nan)}, r"commands\['ugv'\]: non-finite velocity"),
+])
+def test_bad_commands_are_refused_with_a_clear_message(commands, match):
+    env = env2(0)
+    state = env.state().copy()
+    with pytest.raises(ValueError, match=match):
+        env.step_commands(commands)
+    assert env.t == 0 and np.array_equal(env.state(), state)  # refused before anything moved
+
+
+def test_sensor_readings_are_the_observation_in_metres():
+    """sensors() gives the readings the observation is built from, in metres and radians; the
+    same reading twice on the nominal vehicle (no noise drawn)."""
+    env = env2(3)
+    env.step({"uav": np.array([0.2, 0.1, 0.3, 0.1], np.float32), "ugv": 4})
+    L = env.layout
+    obs_u, obs_g = env._observe("uav"), env._observe("ugv")
+    u, g = env.sensors("uav"), env.sensors("ugv")
+    assert u == env.sensors("uav")
+    fu, fg = OBS_SLICES["uav"], OBS_SLICES["ugv"]
+    assert u.forward_max_range_m == L.uav_forward_range and u.down_max_range_m == L.uav_down_range
+    assert np.allclose(np.array(u.forward_ranges_m) / L.uav_forward_range, obs_u[fu["forward_ranges"]], atol=1e-6)
+    assert np.allclose(np.array(u.down_ranges_m) / L.uav_down_range, obs_u[fu["down_ranges"]], atol=1e-6)
+    assert np.array_equal(np.array(u.down_victim, np.float32), obs_u[fu["down_victim"]])
+    assert max(u.forward_ranges_m) <= L.uav_forward_range and min(u.forward_ranges_m) < L.uav_forward_range
+    assert u.position_m == (env.uav.x, env.uav.y, env.uav.z) and u.position_m[2] == -env.uav.altitude
+    assert u.quaternion == (env.uav.qw, env.uav.qx, env.uav.qy, env.uav.qz)
+    assert u.body_rates_rad_s == (env.uav.p, env.uav.q, env.uav.r) and u.yaw_rad == env.uav.yaw
+    w, x, y, z = u.quaternion   # roll/pitch/yaw rebuild the quaternion (ZYX)
+    cr, sr, cp, sp, cy, sy = (math.cos(u.roll_rad / 2), math.sin(u.roll_rad / 2), math.cos(u.pitch_rad / 2),
+                              math.sin(u.pitch_rad / 2), math.cos(u.yaw_rad / 2), math.sin(u.yaw_rad / 2))
+    assert (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy) == pytest.approx((w, x, y, z), abs=1e-9)
+    assert u.roll_rad != 0.0 and u.pitch_rad != 0.0
+    assert np.allclose(np.array(g.ranges_m) / L.ugv_lidar_range, obs_g[fg["ranges"]], atol=1e-6)
+    assert g.max_range_m == L.ugv_lidar_range and g.position_m == (env.ugv.x, env.ugv.y, 0.0)
+    assert g.forward_speed_m_s == env.ugv.speed > 0 and g.yaw_rad == env.ugv.yaw
+    assert g.velocity_m_s == pytest.approx((env.ugv.speed * math.cos(env.ugv.yaw),
+                                            env.ugv.speed * math.sin(env.ugv.yaw), 0.0))
+    with pytest.raises(ValueError, match="agent: 'tank' is not one of"):
+        env.sensors("tank")
+
+
+def test_sensor_readings_draw_the_randomised_vehicles_noise_as_observations_do():
+    """One reading = one noise draw, the same draws _observe makes: a SITL streaming sensors()
+    consumes the episode's randomness exactly as the training env's observations do."""
+    a, b = env2(5, vehicle_randomization={}), env2(5, vehicle_randomization={})
+    for _ in range(3):
+        ra, ob = a.sensors("uav"), b._observe("uav")
+        assert np.allclose(np.array(ra.forward_ranges_m) / a.layout.uav_forward_range,
+                           ob[OBS_SLICES["uav"]["forward_ranges"]], atol=1e-6)
+    assert a.sensors("ugv") != a.sensors("ugv")  # noisy: two readings differ
+
+
 def test_whole_number_floats_and_one_element_arrays_are_ugv_actions():
     for a in (3.0, np.array([3.0]), np.array([3]), np.int32(3)):
         env = env2(0)
-        env.step({"uav": HOLD, "ugv": a})
+        env.step({"uav": HOVER, "ugv": a})
         assert env.ugv_prev_action == 3, a
 
 
 def test_step_after_the_end_and_bad_constructor_arguments():
     env = env2(0)
     env.max_steps = 1
-    env.step({"uav": HOLD, "ugv": HOLD})
+    env.step_commands({"uav": HOLD, "ugv": HOLD})
     with pytest.raises(ValueError, match=r"step\(\) called on a finished episode: call reset\(\) first"):
-        env.step({"uav": HOLD, "ugv": HOLD})
+        env.step({"uav": HOVER, "ugv": 0})
+    with pytest.raises(ValueError, match=r"step_commands\(\) called on a finished episode: call reset\(\) first"):
+        env.step_commands({"uav": HOLD, "ugv": HOLD})
     with pytest.raises(ValueError, match=r"render_mode: 'human' is not one of \['rgb_array'\]"):
         MineEnv("original", render_mode="human")
     with pytest.raises(ValueError, match="stage: must be 1 or 2, got 3"):

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from minesar.mavlink.commands import RateThrustCommand
 from minesar.sim import make_env
 from minesar.sim.env import HOLD
 
-DIVE = np.array([0.0, 0.0, 0.0, -1.0], np.float32)   # no thrust: the UAV falls to the floor
+DIVE = RateThrustCommand(0.0, 0.0, 0.0, 0.0)   # no thrust: the UAV falls to the floor
 
 
 def stage2(seed: int = 0):
@@ -18,7 +19,7 @@ def stage2(seed: int = 0):
 def test_uav_collision_truncates_the_ugv_episode():
     env = stage2()
     for _ in range(200):
-        obs, rew, term, trunc, info = env.step({"uav": DIVE, "ugv": HOLD})
+        obs, rew, term, trunc, info = env.step_commands({"uav": DIVE, "ugv": HOLD})
         if term["uav"]:
             break
     assert env.outcome["uav"]["collided"] and term["uav"]
@@ -33,13 +34,13 @@ def test_ugv_arriving_ends_its_episode_while_the_uav_flies_on():
     vx, vy = env.victim
     env.ugv.x, env.ugv.y = vx - 0.2 * env.layout.theta_1, vy   # within theta_1 of the victim
     env._ugv_d = env._dist(env.ugv.x, env.ugv.y)
-    obs, rew, term, trunc, info = env.step({"uav": HOLD, "ugv": HOLD})
+    obs, rew, term, trunc, info = env.step_commands({"uav": HOLD, "ugv": HOLD})
     assert term["ugv"] and not trunc["ugv"] and env.outcome["ugv"]["arrived"]
     assert not term["uav"] and not trunc["uav"]
     assert env.agents == ["uav"] and env.task_success
     assert rew["ugv"] > env.rewards.ugv_arrive - 50         # the arrival reward was paid
     # the UAV goes on alone: only its action is needed now
-    obs, rew, term, trunc, info = env.step({"uav": HOLD})
+    obs, rew, term, trunc, info = env.step_commands({"uav": HOLD})
     assert set(rew) == {"uav"} and env.agents == ["uav"]
 
 
@@ -48,7 +49,7 @@ def test_stage2_timeout_truncates_both():
     env.max_steps = 5
     for i in range(5):
         assert env.agents == ["uav", "ugv"], i
-        obs, rew, term, trunc, info = env.step({"uav": HOLD, "ugv": HOLD})
+        obs, rew, term, trunc, info = env.step_commands({"uav": HOLD, "ugv": HOLD})
     assert trunc == {"uav": True, "ugv": True} and term == {"uav": False, "ugv": False}
     assert env.outcome["uav"]["timeout"] and env.outcome["ugv"]["timeout"]
     assert env.agents == [] and env.t == 5
