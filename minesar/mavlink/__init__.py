@@ -1,4 +1,8 @@
-"""MAVLink message layer: the UAV command contract and the observation telemetry.
+"""MAVLink message layer: the whole MAVLink contract of MineSAR.
+
+``commands`` (the UAV's SET_ATTITUDE_TARGET), ``ugv_setpoint`` (the UGV's
+SET_POSITION_TARGET_LOCAL_NED), ``telemetry`` and ``observation`` (sensors in, observation out),
+``episode`` (the worlds' episode protocol, NAMED_VALUE_INT) and ``ids`` (system and component ids).
 
 Pure numpy + pymavlink (MAVLink 2, ``pymavlink.dialects.v20.common``); no torch, no zenoh, so
 the simulator, the exported policy and the flight bridge can all import it.

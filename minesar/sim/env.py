@@ -95,6 +95,11 @@ def _table_index(v: UGVVelocity, params: UGVParams, tol: float = 1e-3) -> int:
     return -1
 
 
+def _metres(fractions: Any, max_range: float) -> tuple[float, ...]:
+    """Beam fractions as the observation holds them (float32) -> metres."""
+    return tuple((np.asarray(fractions, np.float32).astype(np.float64) * max_range).tolist())
+
+
 class MineEnv(ParallelEnv):
     metadata = {"render_modes": ["rgb_array"], "name": "minesar_mine_v0", "render_fps": 10}
 
@@ -458,7 +463,9 @@ class MineEnv(ParallelEnv):
 
     def sensors(self, agent: str) -> UAVReadings | UGVReadings:
         """What ``agent``'s sensors and estimator read now, in metres and radians: the readings its
-        observation is built from (one reading: a randomised vehicle's noise is drawn anew)."""
+        observation is built from (one reading: a randomised vehicle's noise is drawn anew).
+        Ranges are the observation's float32 fractions times the beam's range, so telemetry
+        rounded to the wire's centimetre is the nearest centimetre to what the policy sees."""
         L = self.layout
         if agent == "uav":
             forward, down, victim = self._ranges("uav")
@@ -466,8 +473,8 @@ class MineEnv(ParallelEnv):
             w, x, y, z = u.qw, u.qx, u.qy, u.qz
             fr, dr = L.uav_forward_range, L.uav_down_range
             return UAVReadings(
-                forward_ranges_m=tuple(float(f) * fr for f in forward), forward_max_range_m=fr,
-                down_ranges_m=tuple(float(d) * dr for d in down), down_max_range_m=dr,
+                forward_ranges_m=_metres(forward, fr), forward_max_range_m=fr,
+                down_ranges_m=_metres(down, dr), down_max_range_m=dr,
                 down_victim=tuple(bool(v > 0.5) for v in victim),
                 position_m=(u.x, u.y, u.z), velocity_m_s=(u.vx, u.vy, u.vz), quaternion=(w, x, y, z),
                 body_rates_rad_s=(u.p, u.q, u.r),
@@ -476,7 +483,7 @@ class MineEnv(ParallelEnv):
         (ranges,) = self._ranges(agent)
         g, lr = self.ugv, L.ugv_lidar_range
         c, s = math.cos(g.yaw), math.sin(g.yaw)
-        return UGVReadings(ranges_m=tuple(float(r) * lr for r in ranges), max_range_m=lr, position_m=(g.x, g.y, 0.0),
+        return UGVReadings(ranges_m=_metres(ranges, lr), max_range_m=lr, position_m=(g.x, g.y, 0.0),
                            velocity_m_s=(g.speed * c, g.speed * s, 0.0), yaw_rad=g.yaw, forward_speed_m_s=g.speed)
 
     @property

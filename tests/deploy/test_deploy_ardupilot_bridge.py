@@ -21,6 +21,7 @@ from deploy import px4  # noqa: E402
 from deploy.bridge import FlightBridge, VehicleRefused  # noqa: E402
 from deploy.link import free_udp_ports  # noqa: E402
 from minesar.mavlink import FrameReader, FrameWriter  # noqa: E402
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID  # noqa: E402
 
 
 class FakeArduCopter:
@@ -32,7 +33,7 @@ class FakeArduCopter:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.02)
         self.peer = ("127.0.0.1", port)
-        self.w, self.r = FrameWriter(1, 1), FrameReader()
+        self.w, self.r = FrameWriter(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT), FrameReader()
         self.params = {"GUID_OPTIONS": 1.0, "ATC_ANGLE_BOOST": 1.0, "GUID_TIMEOUT": 3.0}
         self.read_only, self.error_on_read_only, self.autopilot = read_only, error_on_read_only, autopilot
         self.mode, self.armed, self.streams = 0, False, set()

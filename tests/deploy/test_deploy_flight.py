@@ -21,6 +21,7 @@ from deploy.bridge import FlightBridge  # noqa: E402
 from deploy.link import free_udp_ports  # noqa: E402
 from deploy.sitl import MineSITL  # noqa: E402
 from minesar.mavlink import FrameWriter  # noqa: E402
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(1, 33))
@@ -68,6 +69,40 @@ def test_flight_matches_the_simulator(exported_policy) -> None:
     assert summary["latency_telemetry_to_setpoint"]["uav"]["n"] > 100
     assert sitl["refused"] == {"uav": {}, "ugv": {}}
     assert sitl["lockstep_timeouts"] == 0
+
+
+def test_flight_in_a_randomised_env_flies_the_envs_worlds(exported_policy) -> None:
+    """The SITL builds its world from an EnvConfig (here the paper's protocol: obstacles, victim
+    and starts redrawn per episode): episode k's world is the env's own for seed SEED + k, a new
+    one every episode, and the bridge agrees with the SITL on every result. (Outcomes are not
+    compared with an in-process rollout: mine-v1, trained on the fixed layout, is chaotic on
+    redrawn obstacles, so the wire's centimetre rounding can change them.)"""
+    from minesar.sim.env_config import EnvConfig
+    env_cfg = EnvConfig(randomize="obstacles").validate()
+    worlds: list = []
+
+    def setup(sitl: MineSITL, bridge: FlightBridge) -> None:
+        reset = sitl._reset
+
+        def recording() -> None:
+            reset()
+            e = sitl.env
+            worlds.append((tuple(e.world.obstacles), e.victim_branch, (e.uav.x, e.uav.y), (e.ugv.x, e.ugv.y)))
+        sitl._reset = recording
+
+    summary, sitl, _ = fly(exported_policy, episodes=3, layout=env_cfg, seed=10, setup=setup)
+    assert sitl["env"] == env_cfg.to_dict() and sitl["layout"] == "original"
+    assert [(r["episode"], r["success"]) for r in summary["results"]] == \
+        [(r["episode"], r["success"]) for r in sitl["results"]]
+    env = env_cfg.make_env(stage=2)
+    for k, got in enumerate(worlds[:3]):
+        env.reset(seed=10 + k)
+        assert got == (tuple(env.world.obstacles), env.victim_branch, (env.uav.x, env.uav.y), (env.ugv.x, env.ugv.y))
+        assert sitl["results"][k]["victim_branch"] == env.victim_branch
+    assert len({w[0] for w in worlds[:3]}) == 3  # a new draw every episode
+    fixed = EnvConfig().make_env(stage=2)
+    fixed.reset(seed=10)
+    assert tuple(fixed.world.obstacles) != worlds[0][0]  # not the fixed layout's obstacles
 
 
 def test_bridge_observations_and_actions_equal_the_envs_tick_by_tick(exported_policy) -> None:
@@ -136,8 +171,8 @@ def test_signed_flight_ignores_an_unsigned_attacker(exported_policy) -> None:
         port = sitl.vehicles["uav"].link.sock.getsockname()[1]
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for _ in range(200):
-            for msg in (M.MAVLink_command_long_message(1, 1, px4.CMD_ARM_DISARM, 0, 0.0, 21196, 0, 0, 0, 0, 0),
-                        M.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0, 0.0)):
+            for msg in (M.MAVLink_command_long_message(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT, px4.CMD_ARM_DISARM, 0, 0.0, 21196, 0, 0, 0, 0, 0),
+                        M.MAVLink_set_attitude_target_message(0, UAV_SYSTEM_ID, AUTOPILOT_COMPONENT, 128, [1, 0, 0, 0], 0, 0, 0, 0.0)):
                 s.sendto(w.pack(msg), ("127.0.0.1", port))
             time.sleep(0.005)
     summary, sitl, _ = fly(exported_policy, episodes=2, key=KEY, during=attack)
@@ -154,7 +189,7 @@ def test_tlog_reads_back_with_pymavlink(exported_policy, tmp_path) -> None:
     while (m := mlog.recv_match()) is not None:
         seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
     for t in ("HEARTBEAT", "LOCAL_POSITION_NED", "OBSTACLE_DISTANCE", "DISTANCE_SENSOR", "SET_ATTITUDE_TARGET",
-              "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK", "STATUSTEXT"):
+              "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK", "STATUSTEXT", "NAMED_VALUE_INT"):
         assert seen.get(t, 0) > 0, (t, seen)
 
 

@@ -8,7 +8,8 @@ from pymavlink.dialects.v20 import common as M
 
 from deploy import px4
 from deploy.link import UdpLink
-from minesar.mavlink.ugv_setpoint import UGV_FRAME, UGV_TYPE_MASK
+from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_ID
+from minesar.mavlink.ugv_setpoint import UGV_FRAME, UGV_TYPE_MASK, UGVSetpoint, encode_ugv_setpoint
 from deploy.vehicle import MOTORS_OFF, Vehicle
 from minesar.mavlink import FrameReader, FrameWriter
 from minesar.mavlink.commands import CommandEncoder, RateThrustCommand
@@ -32,7 +33,8 @@ class Client:
 
     def command(self, cmd: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(1 if self.sysid is None else self.sysid, 1, cmd, 0, *p))
+        self.send(M.MAVLink_command_long_message(UAV_SYSTEM_ID if self.sysid is None else self.sysid, AUTOPILOT_COMPONENT,
+                                                 cmd, 0, *p))
 
     sysid: int | None = None
 
@@ -42,7 +44,7 @@ class Client:
 
 def pair(name: str = "uav", key: bytes | None = None, client_key: bytes | None = None) -> tuple[Vehicle, Client, list]:
     c = Client(client_key)
-    sysid = 1 if name == "uav" else 2
+    sysid = UAV_SYSTEM_ID if name == "uav" else UGV_SYSTEM_ID
     c.sysid = sysid
     v = Vehicle(name, UdpLink(f"udpout:127.0.0.1:{c.port}"), sysid,
                 M.MAV_TYPE_QUADROTOR if name == "uav" else M.MAV_TYPE_GROUND_ROVER, key)
@@ -68,7 +70,7 @@ def acks(msgs: list, cmd: int) -> list[int]:
 
 
 def setpoint(c: Client, t_ms: int = 0, thrust: float = 0.5) -> None:
-    enc = CommandEncoder(245, 190, 1, 1, c.key)
+    enc = CommandEncoder(245, 190, UAV_SYSTEM_ID, AUTOPILOT_COMPONENT, c.key)
     c.link.send(enc.encode(RateThrustCommand(0.1, 0.0, 0.0, thrust), t_ms))
 
 
@@ -126,13 +128,13 @@ def test_arming_rules() -> None:
 
 def test_nan_params_from_mavsdk_are_zero() -> None:
     v, c, _ = pair()
-    c.send(M.MAVLink_command_long_message(1, 1, px4.CMD_ARM_DISARM, 0, 1.0, *([float("nan")] * 6)))
+    c.send(M.MAVLink_command_long_message(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT, px4.CMD_ARM_DISARM, 0, 1.0, *([float("nan")] * 6)))
     assert acks(pump(v, c, 0), px4.CMD_ARM_DISARM) == [px4.ACCEPTED]
 
 
 def test_ugv_velocity_setpoints() -> None:
     v, c, _ = pair("ugv")
-    def sp(frame: int, mask: int, vx: float = 1.5, rate: float = -1.0, target: int = 2) -> None:
+    def sp(frame: int, mask: int, vx: float = 1.5, rate: float = -1.0, target: int = UGV_SYSTEM_ID) -> None:
         c.send(M.MAVLink_set_position_target_local_ned_message(0, target, 1, frame, mask, 0, 0, 0, vx, 0, 0, 0, 0, 0,
                                                                0, rate))
     sp(M.MAV_FRAME_LOCAL_NED, UGV_TYPE_MASK)
@@ -146,6 +148,9 @@ def test_ugv_velocity_setpoints() -> None:
     sp(UGV_FRAME, UGV_TYPE_MASK, vx=9.0, rate=-5.0)
     pump(v, c, 10)
     assert v.setpoint == UGVVelocity(3.0, -1.0)  # clamped to what the rover can do
+    c.send(encode_ugv_setpoint(UGVSetpoint(1.5, -0.5), 15, UGV_SYSTEM_ID))  # the bridge's encoder, as it sends
+    pump(v, c, 15)
+    assert v.setpoint == UGVVelocity(1.5, -0.5) and v.setpoint_tag_ms == 15
     setpoint(c)  # an attitude setpoint is not for a rover
     pump(v, c, 20)
     assert v.refused["setpoint_for_other_vehicle"] == 1
