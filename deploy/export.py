@@ -78,11 +78,15 @@ def export_onnx(policy: Any, path: Path) -> None:
 def record_observations(policies: dict[str, Any], layout: str, n: int = PARITY_OBSERVATIONS, seed: int = 12345,
                         envs: int = 16) -> dict[str, np.ndarray]:
     """``n`` observations per agent from stage-2 episodes driven by the policies' stochastic
-    actions (wider coverage than the deterministic path, still on the policies' distribution)."""
+    actions (wider coverage than the deterministic path, still on the policies' distribution).
+    Repeatable for one ``seed``: each policy's sampler is seeded (single observations take the
+    numpy path, which draws from ``policy.rng``, not torch's generator)."""
     import torch
 
     from minesar.sim import make_env
     torch.manual_seed(seed)
+    for k, agent in enumerate(sorted(policies)):
+        policies[agent].seed(seed + k)
     stage = 2 if "ugv" in policies else 1
     pool = [make_env(layout, stage=stage) for _ in range(envs)]
     obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(pool)]

@@ -4,7 +4,7 @@
 # (mutmut writes mutants/ there; the real tree is never touched) with a short, fast test
 # selection, and the kill rate is printed per module.
 #
-#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands security (default: all)
+#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands security export (default: all)
 #   MUTATION_JOBS=2 scripts/mutation.sh stage
 #   MUTATION_REPORT_ONLY=1 scripts/mutation.sh messages   # summarise the last run again
 #
@@ -35,9 +35,10 @@ declare -A SPEC=(
     [messages]="minesar/wire/messages.py|minesar|tests/wire/test_wire_messages.py|"
     [commands]="minesar/mavlink/commands.py|minesar|tests/mavlink/test_mavlink_commands.py|"
     [security]="minesar/wire/security.py|minesar|tests/wire/test_wire_security.py tests/wire/test_authorization.py::test_no_actor_may_declare_a_queryable_or_reply tests/wire/test_authorization.py::test_dictionary_users_and_actor_ids|"
+    [export]="deploy/export.py|minesar deploy|tests/deploy/test_export_rules.py|"
 )
 MODULES=("$@")
-[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security)
+[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security export)
 
 for m in "${MODULES[@]}"; do
     spec="${SPEC[$m]:-}"
@@ -55,7 +56,7 @@ for m in "${MODULES[@]}"; do
         echo "source_paths="; for s in $sources; do echo "    $s"; done
         echo "only_mutate=$file"
         echo "pytest_add_cli_args_test_selection="; for t in $tests; do echo "    $t"; done
-        echo "also_copy=configs"
+        echo "also_copy="; echo "    configs"; echo "    models"   # models/: the shipped policies deploy's tests export
     } > "$work/setup.cfg"
     # shellcheck disable=SC2086
     (cd "$work" && "$MUTMUT" run --max-children "$JOBS" $filter > run.log 2>&1) || {
