@@ -4,7 +4,7 @@
 # (mutmut writes mutants/ there; the real tree is never touched) with a short, fast test
 # selection, and the kill rate is printed per module.
 #
-#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands security export (default: all)
+#   scripts/mutation.sh [MODULE ...]     # env rewards stage gae ppo_loss messages commands security export bridge (default: all)
 #   MUTATION_JOBS=2 scripts/mutation.sh stage
 #   MUTATION_REPORT_ONLY=1 scripts/mutation.sh messages   # summarise the last run again
 #
@@ -36,9 +36,10 @@ declare -A SPEC=(
     [commands]="minesar/mavlink/commands.py|minesar|tests/mavlink/test_mavlink_commands.py|"
     [security]="minesar/wire/security.py|minesar|tests/wire/test_wire_security.py tests/wire/test_authorization.py::test_no_actor_may_declare_a_queryable_or_reply tests/wire/test_authorization.py::test_dictionary_users_and_actor_ids|"
     [export]="deploy/export.py|minesar deploy|tests/deploy/test_export_rules.py|"
+    [bridge]="deploy/bridge.py|minesar deploy|tests/deploy/test_bridge_rules.py|"
 )
 MODULES=("$@")
-[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security export)
+[ ${#MODULES[@]} -gt 0 ] || MODULES=(env rewards stage gae ppo_loss messages commands security export bridge)
 
 for m in "${MODULES[@]}"; do
     spec="${SPEC[$m]:-}"
