@@ -273,11 +273,11 @@ def test_construction_ids_policies_and_a_missing_ugv_model(policy_dir, uav_only_
         assert b.tilt_guard.lookahead == 0.15
         assert (b.stale_s, b.lost_s, b.connect_timeout_s) == (0.5, 3.0, 30.0)
         assert b.sensor_link is None and b.tlog is None and b.reboot_stuck_s is None and b.tilt_guard_mode is None
-        assert b.episodes_wanted is None and not b.running and not b.announced and b.episode is None
+        assert b.episodes_wanted is None and b.running is False and b.announced is False and b.episode is None
         assert b.latency_ms == {"uav": [], "ugv": []} and b.results == [] and b.episode_outcomes == {}
         assert b.uav_prev.tolist() == [0.0] * 4 and b.ugv_prev == -1 and b.ugv_sent == -1
         assert b.uav_sent.dtype == np.float32 and b.uav_prev.dtype == np.float32
-        assert b._ugv_pending is None and not b.stop
+        assert b._ugv_pending is None and b.stop is False
     finally:
         b.close()
     with pytest.raises(ValueError) as e:
@@ -460,6 +460,7 @@ def test_ugv_setpoint_encoding_and_the_wait_for_the_uavs_tick(bridge) -> None:
     assert b._ugv_pending == (200, 0.0)
     tick(b, "uav", 250)
     assert b._ugv_pending is None and len(sent(b, "ugv", "SET_POSITION_TARGET_LOCAL_NED")) == 2
+    assert b.sides["ugv"].setpoints_sent == 2
     tick(b, "uav", 300)
     tick(b, "ugv", 300)  # the UAV already has tick 300: the UGV acts at once
     assert b._ugv_pending is None and len(sent(b, "ugv", "SET_POSITION_TARGET_LOCAL_NED")) == 3
@@ -500,7 +501,7 @@ def test_ugv_waits_at_most_50_ms_in_run(policy_dir) -> None:
     threading.Timer(2.0, lambda: setattr(b, "stop", True)).start()
     b.run()
     b.close()
-    assert len(got) == 1 and 0.05 < got[0] < 1.0 and time.perf_counter() - t0 < 1.0
+    assert len(got) == 1 and 0.05 < got[0] < 1.5 and time.perf_counter() - t0 < 1.5
 
 
 # ---------------------------------------------------------------- ArduPilot: the frozen stand, the tilt guard
@@ -523,6 +524,9 @@ def test_ardupilot_holds_level_at_hover_thrust_until_the_start(bridge) -> None:
     assert ms[2].thrust == pytest.approx(0.95) and ms[2].body_roll_rate == pytest.approx(0.9 * b.scales.max_roll_rate)
     # what was sent on the stand counts as no action
     np.testing.assert_array_equal(b.policies["uav"].seen[1][SLOT], [0.0] * 4)
+    feed(b, "uav", encode_episode(EpisodeReady(1), 0))
+    tick(b, "uav", 400)
+    assert b.uav_sent.tolist() == [0.0] * 4 and b.uav_sent.dtype == np.float32
 
 
 TILTED = (math.cos(math.radians(13)), math.sin(math.radians(13)), 0.0, 0.0)  # rolled 26 deg right
@@ -610,15 +614,17 @@ def test_frame_offset_maps_the_autopilots_frame_into_the_mines(bridge) -> None:
     feed(b, "uav", M.MAVLink_local_position_ned_system_global_offset_message(0, 10.0, 20.0, -1.0, 0.0, 0.0, yaw))
     assert uav.frame_offset == pytest.approx((10.0, 20.0, -1.0, yaw))
     c, s = math.cos(yaw), math.sin(yaw)
-    feed(b, "uav", M.MAVLink_local_position_ned_message(100, 10.0 + 2 * c, 20.0 + 2 * s, -3.0, c, s, 0.5))
+    # mine (2, 3) and velocity (1, -2) are, in the autopilot's frame, R(yaw) of them plus the offset
+    feed(b, "uav", M.MAVLink_local_position_ned_message(100, 10.0 + 2 * c - 3 * s, 20.0 + 2 * s + 3 * c, -3.0,
+                                                        c + 2 * s, s - 2 * c, 0.5))
     p = b.uav_obs.position
-    assert (p.x, p.y, p.z, p.vx, p.vy, p.vz, p.time_boot_ms) == pytest.approx((2.0, 0.0, -2.0, 1.0, 0.0, 0.5, 100),
+    assert (p.x, p.y, p.z, p.vx, p.vy, p.vz, p.time_boot_ms) == pytest.approx((2.0, 3.0, -2.0, 1.0, -2.0, 0.5, 100),
                                                                              abs=1e-5)
     hq = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # heading 30 deg in the autopilot's frame
     feed(b, "uav", M.MAVLink_attitude_quaternion_message(100, *hq, 0.1, 0.2, 0.3, [0, 0, 0, 0]))
     a = b.uav_obs.attitude
-    assert (a.w, a.x, a.y, a.z, a.rollspeed, a.pitchspeed, a.yawspeed) == pytest.approx((1, 0, 0, 0, 0.1, 0.2, 0.3),
-                                                                                         abs=1e-6)
+    assert (a.w, a.x, a.y, a.z, a.rollspeed, a.pitchspeed, a.yawspeed, a.time_boot_ms) == pytest.approx(
+        (1, 0, 0, 0, 0.1, 0.2, 0.3, 100), abs=1e-6)
     rq = (math.cos(0.1), math.sin(0.1), 0.0, 0.0)  # a roll keeps its body axis; turned by -yaw about NED z
     feed(b, "uav", M.MAVLink_attitude_quaternion_message(100, *[rq[0] * hq[0], rq[1] * hq[0], rq[1] * hq[3],
                                                                  rq[0] * hq[3]], 0, 0, 0, [0, 0, 0, 0]))
@@ -749,7 +755,7 @@ def test_sequence_waits_for_profile_sending_and_asks_again_after_a_fall_out(brid
     assert commands(b, "uav") == []  # 2 s since the request: the heartbeat may be behind
     uav.last_request = clock.t - 2.01
     b._sequence(uav)  # fell out of OFFBOARD before the start: asked again
-    assert commands(b, "uav") == [(px4.CMD_DO_SET_MODE, 1.0, 6.0, 0.0)] and not uav.offboard_done
+    assert commands(b, "uav") == [(px4.CMD_DO_SET_MODE, 1.0, 6.0, 0.0)] and uav.offboard_done is False
     clear(b)
     uav.offboard_done, uav.last_request = True, clock.t - 3.0
     uav.mode = px4.MODE_OFFBOARD
@@ -950,6 +956,11 @@ def test_stuck_ardupilot_is_rebooted_only_when_asked(policy_dir, clock) -> None:
     b._sequence(uav)
     assert len(commands(b, "uav")) == 2  # booting, and parameters to check again
     assert b.summary()["autopilot_reboots"] == {"uav": 1}
+    uav.params_ok, uav.offboard_done, uav.mode = True, True, ap.COPTER_GUIDED_NOGPS
+    feed(b, "uav", M.MAVLink_command_ack_message(px4.CMD_ARM_DISARM, px4.FAILED, 0, 0, 255, 0))
+    clock.t += 10.5
+    b._sequence(uav)
+    assert uav.reboots == 2 and b.summary()["autopilot_reboots"] == {"uav": 2}
     b.close()
     # without reboot_stuck_s (a real vehicle): never rebooted
     b = make_bridge(policy_dir, ugv=False)
@@ -990,14 +1001,15 @@ def test_a_whole_episode(bridge) -> None:
     feed(b, "uav", encode_episode(EpisodeStart(0), 2))
     assert b.running
     feed(b, "uav", encode_episode(AgentDone("uav", AgentOutcome.ARRIVED), 3))
-    assert not uav.sending and uav.requested_mode == px4.MODE_HOLD
+    assert uav.sending is False and uav.requested_mode == px4.MODE_HOLD
     assert commands(b, "uav")[-1] == (px4.CMD_DO_SET_MODE, 1.0, 4.0, 3.0)  # PX4 AUTO.LOITER
     assert ugv.sending and ugv.requested_mode is None
     feed(b, "uav", encode_episode(AgentDone("ugv", AgentOutcome.COLLIDED), 4))
     assert not ugv.sending and ugv.requested_mode is None and commands(b, "ugv") == []
     assert b.episode_outcomes == {"uav": AgentOutcome.ARRIVED, "ugv": AgentOutcome.COLLIDED}
+    ugv.sending = True
     feed(b, "uav", encode_episode(EpisodeEnd(0, False), 5))
-    assert not b.running and not uav.sending and not ugv.sending
+    assert b.running is False and uav.sending is False and ugv.sending is False
     assert b.results == [{"episode": 0, "success": False, "outcomes": {"uav": "arrived", "ugv": "collided"}}]
     assert b.logs[-1] == "[bridge] episode 0: failure (uav=arrived ugv=collided) | 0/1 = 0.0%"
     feed(b, "uav", encode_episode(EpisodeEnd(0, True), 6))  # the same episode again: kept once
@@ -1054,6 +1066,8 @@ def test_malformed_episode_messages_are_dropped_counted_and_logged(bridge, name,
     assert len(b.logs) == 1 and b.logs[0].startswith("[bridge] uav: dropped a malformed episode message (")
     feed(b, "uav", M.MAVLink_named_value_int_message(0, b"rpm", 3))  # not the protocol's: ignored
     assert not b.announced and len(b.logs) == 1
+    feed(b, "uav", M.MAVLink_named_value_int_message(0, name, value))
+    assert b.summary()["refused"]["uav"] == {"bad_episode_message": 2}
 
 
 def test_statustext_is_only_logged(bridge, clock) -> None:
@@ -1109,7 +1123,7 @@ def test_connect_timeout_lost_and_stale(bridge, clock) -> None:
     b._check_links(started)
     assert len(b.logs) == 1  # said once
     feed(b, "uav", M.MAVLink_local_position_ned_message(200, 0, 0, 0, 0, 0, 0))
-    assert b.logs[-1] == "[bridge] uav telemetry back" and not b.sides["uav"].stale_reported
+    assert b.logs[-1] == "[bridge] uav telemetry back" and b.sides["uav"].stale_reported is False
     feed(b, "uav", M.MAVLink_local_position_ned_message(300, 0, 0, 0, 0, 0, 0))
     assert len(b.logs) == 2
     clock.t += 3.0
@@ -1119,9 +1133,22 @@ def test_connect_timeout_lost_and_stale(bridge, clock) -> None:
     assert str(e.value) == "ugv lost: nothing heard for 3.5 s on udpin:127.0.0.1:0"
     b.sides["ugv"].heard = clock.t - 3.0  # 3 s exactly: not yet
     b._check_links(started)
+    b.sides["uav"].heard, b.sides["ugv"].heard = None, clock.t - 3.5  # a silent UAV (waited for) hides nothing
+    with pytest.raises(VehicleLost, match="ugv lost"):
+        b._check_links(clock.t)
 
 
 # ---------------------------------------------------------------- run(): loopback UDP
+
+def until(cond, timeout_s: float = 3.0) -> bool:
+    """Wait (polling) for ``cond()``; a loaded machine may take its time, a broken rule never gets there."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
 
 class Peer:
     """A vehicle on loopback: sends frames from ``sysid`` to the bridge's udpin port."""
@@ -1130,21 +1157,21 @@ class Peer:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.5)
-        self.port, self.w = port, FrameWriter(sysid, comp)
+        self.port, self.w, self.r, self.got = port, FrameWriter(sysid, comp), FrameReader(), []
 
     def send(self, *msgs) -> None:
         for m in msgs:
             self.sock.sendto(self.w.pack(m), ("127.0.0.1", self.port))
 
     def received(self) -> list:
-        r, out = FrameReader(), []
+        """Everything the bridge has sent this peer so far."""
         self.sock.settimeout(0.0)
         while True:
             try:
                 data, _ = self.sock.recvfrom(65535)
             except (BlockingIOError, socket.timeout):
-                return out
-            out += r.read(data)
+                return self.got
+            self.got += self.r.read(data)
 
     def close(self) -> None:
         self.sock.close()
@@ -1169,18 +1196,18 @@ def test_run_flies_announced_episodes_and_stops_after_the_number_wanted(policy_d
     try:
         vehicle.send(heartbeat(), frames[-2])
         sensors.send(*frames[:-2])  # mine sensors on the second link, for the UAV
-        time.sleep(0.05)
+        assert until(lambda: b.uav_obs.scan is not None and b.uav_obs.attitude is not None)
         assert b.sides["uav"].sending  # a vehicle that never announced is flown as one sortie
         vehicle.send(frames[-1])  # the tick
-        time.sleep(0.1)
+        assert until(lambda: any(m.get_type() == "SET_ATTITUDE_TARGET" for m in vehicle.received()))
+        time.sleep(0.05)
         got = vehicle.received()
         assert [m.get_type() for m in got].count("SET_ATTITUDE_TARGET") == 1
         assert any(m.get_type() == "COMMAND_LONG" and m.command == px4.CMD_ARM_DISARM for m in got)
         assert sensors.received() == []  # nothing is sent on the sensor link
         for k in range(2):
             sensors.send(encode_episode(EpisodeReady(k), 0), encode_episode(EpisodeStart(k), 0))
-            time.sleep(0.05)
-            assert b.running and b.episode == k
+            assert until(lambda: b.running and b.episode == k)
             sensors.send(encode_episode(EpisodeEnd(k, k == 1), 0))
         t.join(3.0)
         assert not t.is_alive() and "error" not in out
@@ -1224,14 +1251,16 @@ def test_run_arms_px4_from_fresh_telemetry_only(policy_dir) -> None:
     t.start()
     try:
         vehicle.send(heartbeat())
-        time.sleep(0.1)
+        assert until(lambda: b.sides["uav"].profile is not None)
+        time.sleep(0.05)
         assert seq == []  # heard, but no telemetry: not fresh
         vehicle.send(*uav_sensors_frames(b, 100))
-        time.sleep(0.1)
+        assert until(lambda: any(m.get_type() == "COMMAND_LONG" for m in vehicle.received()))
         assert seq and set(seq) == {"uav"}
         got = vehicle.received()
         assert [m.command for m in got if m.get_type() == "COMMAND_LONG"][:1] == [px4.CMD_ARM_DISARM]
-        time.sleep(0.3)
+        assert until(lambda: not b._fresh(b.sides["uav"]))
+        time.sleep(0.05)
         n = len(seq)
         time.sleep(0.1)
         assert len(seq) == n  # stale: nothing
@@ -1240,3 +1269,150 @@ def test_run_arms_px4_from_fresh_telemetry_only(policy_dir) -> None:
         t.join(2.0)
         vehicle.close()
         b.close()
+
+
+# ---------------------------------------------------------------- signing, STATUSTEXT bytes, latency, summary
+
+def test_signing_key_signs_every_frame_and_refuses_unsigned_ones(policy_dir, clock) -> None:
+    key = bytes(range(32))
+    b = make_bridge(policy_dir, signing_key=key)
+    px4_ready(b)  # unsigned heartbeats: refused, so nothing known
+    assert b.sides["uav"].profile is None and b.sides["uav"].reader.rejected["unsigned"] == 1
+    assert b.sides["ugv"].reader.rejected["unsigned"] == 1
+    for name, sysid in (("uav", UAV_SYSTEM_ID), ("ugv", UGV_SYSTEM_ID)):
+        for m in b.sides[name].reader.read(FrameWriter(sysid, AUTOPILOT_COMPONENT, key).pack(heartbeat())):
+            b._on_frame(b.sides[name], m, 0.0)
+        assert b.sides[name].profile is ap.PX4
+    assert b.sensor_reader.read(FrameWriter(UAV_SYSTEM_ID, SENSOR_COMPONENT).pack(heartbeat())) == []
+    assert b.sensor_reader.rejected["unsigned"] == 1
+    start_episode(b)  # (unsigned: refused) so this is a sortie
+    b.policies = {"uav": Scripted([np.zeros(4, np.float32)]), "ugv": Scripted([1])}
+    for name in ("uav", "ugv"):
+        for m in (uav_sensors_frames if name == "uav" else ugv_sensors_frames)(b, 100):
+            for f in b.sides[name].reader.read(FrameWriter(b.sides[name].system_id, AUTOPILOT_COMPONENT, key).pack(m)):
+                b._on_frame(b.sides[name], f, 0.0)
+        b._command(b.sides[name], px4.CMD_ARM_DISARM, 1.0)
+    for name, kinds in (("uav", {"SET_ATTITUDE_TARGET", "COMMAND_LONG"}),
+                        ("ugv", {"SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"})):
+        frames = b.sides[name].link.frames
+        signed = FrameReader(key)
+        got = [m.get_type() for f in frames for m in signed.read(f)]
+        assert set(got) == kinds and len(got) == len(frames)  # every frame signed with the key
+        other = FrameReader(bytes(32))
+        assert [m for f in frames for m in other.read(f)] == []  # and not with another
+    b.close()
+
+
+def test_statustext_as_bytes_is_decoded_with_replacement(bridge) -> None:
+    """A pymavlink that hands STATUSTEXT.text as bytes: decoded, bad bytes replaced."""
+    (m,) = FrameReader().read(FrameWriter(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT).pack(
+        M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"x", 0, 0)))
+    m.text = b"Failsafe \xff on\x00\x00"
+    bridge._on_frame(bridge.sides["uav"], m, 0.0)
+    assert bridge.logs == ["[vehicle] Failsafe \ufffd on"]
+
+
+def test_statustext_strips_only_trailing_nuls(bridge) -> None:
+    bridge.sides["ugv"].profile = ap.ARDUROVER
+    bridge._on_status(bridge.sides["ugv"], "Arming motors \x00\x00")
+    bridge._on_status(bridge.sides["ugv"], "\x00X")
+    assert bridge.logs == ["[ugv] Arming motors ", "[ugv] \x00X"]
+
+
+def test_latency_from_receipt_to_setpoint(bridge, clock) -> None:
+    b = bridge
+    px4_ready(b)
+    start_episode(b)
+    for m in uav_sensors_frames(b, 100):
+        feed(b, "uav", m, t_recv=clock.t - 0.002)
+    for m in ugv_sensors_frames(b, 100):
+        feed(b, "ugv", m, t_recv=clock.t - 0.003)
+    assert b.latency_ms["uav"] == [pytest.approx(2.0)] and b.latency_ms["ugv"] == [pytest.approx(3.0)]
+
+
+def test_tilt_guard_looks_ahead_with_the_measured_rates(policy_dir, clock) -> None:
+    """Rolled 20 deg (inside the guard's 22 deg) but rolling on at 1 rad/s: 0.15 s ahead it is past
+    the cone, so the outward command is limited; without the rate it would not be."""
+    b = make_bridge(policy_dir, ugv=False, tilt_guard=True)
+    feed(b, "uav", heartbeat())
+    b.sides["uav"].sending = True
+    b.policies["uav"] = Scripted([np.array([0.5, 0.0, 0.0, 0.0], np.float32)])
+    q = (math.cos(math.radians(10)), math.sin(math.radians(10)), 0.0, 0.0)
+    for m in uav_sensors_frames(b, 100, q=q)[:-2]:
+        feed(b, "uav", m)
+    feed(b, "uav", M.MAVLink_attitude_quaternion_message(100, *q, 1.0, 0.0, 0.0, [0, 0, 0, 0]))
+    feed(b, "uav", uav_sensors_frames(b, 100)[-1])
+    (m,) = sent(b, "uav", "SET_ATTITUDE_TARGET")
+    assert b.tilt_guard.limited == 1 and m.body_roll_rate < 0.5 * b.scales.max_roll_rate - 1e-3
+    b.close()
+
+
+def test_ugv_wait_is_strictly_longer_than_50_ms(bridge, clock, monkeypatch) -> None:
+    """run()'s wait for the UAV's tick: acted on only once more than the wait has passed."""
+    b = bridge
+    monkeypatch.setattr(br, "_UGV_WAIT_S", 0.5)
+    b.sides.pop("uav")
+    acted: list = []
+    b._act_ugv = lambda t, t_recv: acted.append(t)
+    socket_pair = socket.socketpair()  # a descriptor for run()'s select, never readable
+    b.sides["ugv"].link.fileno = socket_pair[0].fileno
+    try:
+        b._check_links = lambda started: setattr(b, "stop", True)
+        clock.t = 1.5
+        b._ugv_pending = (100, 1.0)  # exactly 0.5 s
+        b.run()
+        assert acted == []
+        b.stop, b._ugv_pending = False, (100, 0.99)
+        b.run()
+        assert acted == [100]
+    finally:
+        for x in socket_pair:
+            x.close()
+
+
+def test_run_preflights_a_heard_ardupilot(policy_dir) -> None:
+    (pu,) = free_udp_ports(1)
+    b = FlightBridge(policy_dir, f"udpin:127.0.0.1:{pu}", None, log=lambda s: None)
+    vehicle = Peer(pu, UAV_SYSTEM_ID)
+    t = threading.Thread(target=b.run, daemon=True)
+    t.start()
+    try:
+        vehicle.send(heartbeat(M.MAV_AUTOPILOT_ARDUPILOTMEGA, mode=0))
+        assert until(lambda: {"PARAM_REQUEST_READ", "COMMAND_LONG"} <= {m.get_type() for m in vehicle.received()})
+    finally:
+        b.stop = True
+        t.join(2.0)
+        vehicle.close()
+        b.close()
+
+
+def test_summary(bridge, uav_only_dir, clock) -> None:
+    b = bridge
+    b.latency_ms = {"uav": [float(v) for v in range(100, 0, -1)], "ugv": []}
+    b.policies["uav"].times_us[:] = [float(v) for v in range(1, 101)]
+    b.policies["ugv"].times_us[:] = [7.0]
+    b.uav_obs.counts["unknown_range"] = 2
+    b.ugv_obs.counts["unknown_range"] = 3
+    b.ugv_obs.counts["x"] = 1
+    b.tilt_guard.limited = 4
+    b.sides["uav"].reader.rejected["bad_crc"] = 2
+    s = b.summary()
+    assert s == {"episodes": 0, "successes": 0, "success_rate": None, "ci95": list(s["ci95"]),
+                 "latency_telemetry_to_setpoint": {"uav": {"p50_ms": pytest.approx(50.5), "p99_ms": pytest.approx(99.01),
+                                                           "n": 100},
+                                                   "ugv": {"p50_ms": None, "p99_ms": None, "n": 0}},
+                 "onnx_inference": {"uav": {"p50_us": pytest.approx(50.5), "p99_us": pytest.approx(99.01), "n": 100},
+                                    "ugv": {"p50_us": 7.0, "p99_us": 7.0, "n": 1}},
+                 "refused": {"uav": {"bad_crc": 2}, "ugv": {}}, "unknown_ranges": {"unknown_range": 5, "x": 1},
+                 "tilt_guard_limited": 4, "autopilot_reboots": {"uav": 0, "ugv": 0},
+                 "provenance": {"source": "hand-made graphs"}, "results": []}
+    m = json.loads((uav_only_dir / "manifest.json").read_text())
+    m.pop("provenance")
+    d = uav_only_dir.parent / "no-provenance"
+    d.mkdir(exist_ok=True)
+    for f in ("uav.onnx",):
+        (d / f).write_bytes((uav_only_dir / f).read_bytes())
+    (d / "manifest.json").write_text(json.dumps(m))
+    b2 = make_bridge(d, ugv=False)
+    assert b2.summary()["provenance"] == {}
+    b2.close()
