@@ -498,10 +498,21 @@ def test_ugv_waits_at_most_50_ms_in_run(policy_dir) -> None:
         feed(b, "ugv", m, t_recv=time.perf_counter())
     assert b._ugv_pending is not None
     t0 = time.perf_counter()
-    threading.Timer(2.0, lambda: setattr(b, "stop", True)).start()
-    b.run()
-    b.close()
-    assert len(got) == 1 and 0.05 < got[0] < 1.5 and time.perf_counter() - t0 < 1.5
+    waker = Peer(pu, UAV_SYSTEM_ID)
+
+    def wake() -> None:  # a loop that blocks in select until a frame comes still ends, and fails below
+        b.stop = True
+        waker.send(heartbeat())
+    timer = threading.Timer(2.0, wake)
+    timer.start()
+    try:
+        b.run()
+    finally:
+        timer.cancel()
+        b.close()
+        waker.close()
+    # select wakes every 10 ms: the UGV acts soon after its 50 ms, never seconds later
+    assert len(got) == 1 and 0.05 < got[0] < 0.5 and time.perf_counter() - t0 < 0.5
 
 
 # ---------------------------------------------------------------- ArduPilot: the frozen stand, the tilt guard
