@@ -1244,10 +1244,17 @@ def test_run_gives_up_when_a_vehicle_never_speaks(policy_dir) -> None:
     (pu,) = free_udp_ports(1)
     b = FlightBridge(policy_dir, f"udpin:127.0.0.1:{pu}", None, connect_timeout_s=0.3, log=lambda s: None)
     t0 = time.monotonic()
-    with pytest.raises(VehicleLost, match="no MAVLink from uav"):
-        b.run()
+    waker = Peer(pu, 9)  # another system, 2 s on: wakes a loop that would block in select, and is not heard
+    timer = threading.Timer(2.0, lambda: waker.send(heartbeat()))
+    timer.start()
+    try:
+        with pytest.raises(VehicleLost, match="no MAVLink from uav"):
+            b.run()
+    finally:
+        timer.cancel()
+        waker.close()
+        b.close()
     assert 0.3 <= time.monotonic() - t0 < 1.5
-    b.close()
 
 
 def test_run_arms_px4_from_fresh_telemetry_only(policy_dir) -> None:
