@@ -347,6 +347,9 @@ def test_build_manifest_run_id_falls_back_to_the_source(policies, tmp_path) -> N
     (tmp_path / "uav.onnx").write_bytes(b"g")
     p = ex.build_manifest({"uav": uav}, "original", MODEL, {}, tmp_path)["provenance"]
     assert (p["run_id"], p["env_steps"]) == ("ship-v1", None)   # model.json's run_id
+    uav.metadata = {"run": "the-policys-own-run", "env_steps": 5}
+    p = ex.build_manifest({"uav": uav}, "original", MODEL, {}, tmp_path)["provenance"]
+    assert (p["run_id"], p["env_steps"]) == ("the-policys-own-run", 5)   # the policy's metadata first
 
 
 def test_the_parity_gate_refuses_graphs_that_disagree_and_writes_no_manifest(tmp_path, monkeypatch) -> None:
@@ -379,8 +382,13 @@ def exported(tmp_path_factory):
     return out, manifest, used
 
 
-def test_export_writes_one_file_per_graph_and_a_loadable_manifest(exported) -> None:
+def test_export_writes_one_file_per_graph_and_a_loadable_manifest(exported, policies) -> None:
+    """Every check of the exported graphs is made from this one test: mutmut credits the module
+    fixture's export to the first test that uses it and runs only that test on an export mutant."""
     out, m, threads = exported
+    _check_graph_contract_matches_the_manifest(exported, policies)
+    _check_graphs_agree_with_torch_for_any_batch_and_extreme_inputs(exported, policies)
+    _check_graph_clips_the_normalised_observation_like_the_policy(exported, policies)
     assert threads == 1                                           # export runs on one thread
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "uav.onnx", "ugv.onnx"]  # no .data, no .tmp
     assert json.loads((out / "manifest.json").read_text()) == m == load_manifest(out)
@@ -390,7 +398,7 @@ def test_export_writes_one_file_per_graph_and_a_loadable_manifest(exported) -> N
     assert m["parity"]["uav"]["max_abs_diff"] <= 1e-5 and m["parity"]["ugv"]["mismatches"] == 0
 
 
-def test_graph_contract_matches_the_manifest(exported, policies) -> None:
+def _check_graph_contract_matches_the_manifest(exported, policies) -> None:
     out, m, _ = exported
     for a, dtype in (("uav", onnx.TensorProto.FLOAT), ("ugv", onnx.TensorProto.INT64)):
         g = onnx.load(str(out / f"{a}.onnx"))
@@ -404,7 +412,7 @@ def test_graph_contract_matches_the_manifest(exported, policies) -> None:
         assert not g.graph.initializer or all(not t.external_data for t in g.graph.initializer)
 
 
-def test_graphs_agree_with_torch_for_any_batch_and_extreme_inputs(exported, policies) -> None:
+def _check_graphs_agree_with_torch_for_any_batch_and_extreme_inputs(exported, policies) -> None:
     """Batch 1 and 5, and inputs far outside the normaliser's range (its +-clip and the UAV's
     [-1, 1] clamp both act): the graph gives the torch policy's deterministic actions."""
     out, _, _ = exported
@@ -426,7 +434,7 @@ def test_graphs_agree_with_torch_for_any_batch_and_extreme_inputs(exported, poli
                 np.testing.assert_array_equal(y, want)
 
 
-def test_graph_clips_the_normalised_observation_like_the_policy(exported, policies) -> None:
+def _check_graph_clips_the_normalised_observation_like_the_policy(exported, policies) -> None:
     """One feature at a time 50 standard deviations out, either side: the graph clips z at +-5 as the
     policy does (unclipped, the UAV's actions would differ: checked, so the test can fail)."""
     import torch
