@@ -1372,8 +1372,10 @@ def test_ugv_wait_is_strictly_longer_than_50_ms(bridge, clock, monkeypatch) -> N
     b.sides.pop("uav")
     acted: list = []
     b._act_ugv = lambda t, t_recv: acted.append(t)
-    socket_pair = socket.socketpair()  # a descriptor for run()'s select, never readable
+    socket_pair = socket.socketpair()  # a descriptor for run()'s select, readable only after 2 s
     b.sides["ugv"].link.fileno = socket_pair[0].fileno
+    timer = threading.Timer(2.0, lambda: socket_pair[1].send(b"x"))  # wakes (and fails) a loop blocked in select
+    timer.start()
     try:
         b._check_links = lambda started: setattr(b, "stop", True)
         clock.t = 1.5
@@ -1384,6 +1386,7 @@ def test_ugv_wait_is_strictly_longer_than_50_ms(bridge, clock, monkeypatch) -> N
         b.run()
         assert acted == [100]
     finally:
+        timer.cancel()
         for x in socket_pair:
             x.close()
 
