@@ -18,9 +18,10 @@ Faults, on a schedule from the start:
 Actors' status (samples published, weights dropped) comes from the learner's metrics lines;
 RSS is sampled every --rss-every s (10) with psutil, written to rss.csv and plotted (rss.png).
 
-Report: learner and actor RSS at start and end and the slope (MB/min, least squares) after
---warmup minutes of each learner process (checked against --max-learner-slope and
---max-actor-slope), samples the actors published vs the learner accounted for (accepted,
+Report: learner and actor RSS at start and end and the slope (MB/min, least squares, with its
+standard error) after --warmup minutes of each learner process; checked: one slope over both
+learner processes (an intercept each) against --max-learner-slope, the actors' against
+--max-actor-slope (``--judge-rss rss.csv`` judges a finished soak again), samples the actors published vs the learner accounted for (accepted,
 dropped as stale or wrong-stage, buffered in the final checkpoint) and the rest, policy
 version and stage across the restart, actors rejoining after each kill, poisoned messages
 dropped and actor deaths that were not ours. Exit status 1 when a check fails.
@@ -80,12 +81,22 @@ def rss_mb(procs: list[Any]) -> list[float]:
 
 def slope(points: list[tuple[float, float]]) -> float:
     """Least-squares MB per minute."""
-    if len(points) < 3:
-        return float("nan")
+    return common_slope([points])[0]
+
+
+def common_slope(segments: list[list[tuple[float, float]]]) -> tuple[float, float]:
+    """One least-squares slope (MB/min) for several segments of (seconds, MB), each with its own
+    intercept (the learner before and after its restart), and the slope's standard error from
+    the residuals (samples taken as independent, so it understates the error of a sawtooth)."""
     import numpy as np
-    t = np.array([p[0] for p in points]) / 60.0
-    y = np.array([p[1] for p in points])
-    return float(np.polyfit(t, y, 1)[0])
+    segs = [(np.array([p[0] for p in s]) / 60.0, np.array([p[1] for p in s])) for s in segments if len(s) >= 3]
+    n = sum(len(t) for t, _ in segs)
+    if not segs or n - len(segs) - 1 < 1:
+        return float("nan"), float("nan")
+    sxx = sum(float(((t - t.mean()) ** 2).sum()) for t, _ in segs)
+    k = sum(float(((t - t.mean()) * (y - y.mean())).sum()) for t, y in segs) / sxx
+    rss = sum(float(((y - y.mean() - k * (t - t.mean())) ** 2).sum()) for t, y in segs)
+    return k, (rss / (n - len(segs) - 1) / sxx) ** 0.5
 
 
 def metrics(run_dir: Path) -> list[dict]:
@@ -140,7 +151,11 @@ def main(argv: list[str] | None = None) -> int:
                          "stage 2's steady state (the UGV's first update is a one-time allocation step)")
     ap.add_argument("--flood-ids", type=int, default=600, help="unknown actor ids of the flood (default: %(default)s)")
     ap.add_argument("--flood-per-id", type=int, default=4, help="1 MiB payloads per id (default: %(default)s)")
+    ap.add_argument("--judge-rss", metavar="RSS_CSV", default=None,
+                    help="only judge a finished soak's rss.csv with the RSS checks above, and exit")
     args = ap.parse_args(argv)
+    if args.judge_rss:
+        return judge_rss(Path(args.judge_rss), args)
     if args.minutes <= 0 or args.kill_every <= 0 or args.poison_every <= 0 or args.rss_every <= 0:
         print("error: --minutes, --kill-every, --poison-every and --rss-every must be > 0", file=sys.stderr)
         return 2
@@ -261,6 +276,56 @@ def write_rss(soak_dir: Path, rss: dict[str, list[tuple[float, float]]], events:
     fig.savefig(soak_dir / "rss.png", dpi=100)
 
 
+def rss_checks(rss: dict[str, list[tuple[float, float]]], warmup_min: float, learner_limit: float,
+               actor_limit: float) -> list[tuple[bool | None, str]]:
+    """The RSS lines of the report as (passed, text); passed is None for a line that only informs.
+
+    The learner's check is one slope over both of its processes after each one's warm-up (an
+    intercept each): its RSS is a sawtooth of tens of MB (update and ingest working sets taken
+    and given back), and a 20-minute window alone resolves a slope only to about +-0.4 MB/min
+    (soak-v10), coarser than the 0.5 limit. Each process's own slope is printed beside it."""
+    info: list[tuple[bool | None, str]] = []
+    warm: dict[str, list[tuple[float, float]]] = {}
+    for name, key in (("learner (before restart)", "learner1"), ("learner (after restart)", "learner2"),
+                      ("actor (mean per process)", "actors")):
+        pts = rss.get(key) or []
+        warm[key] = [p for p in pts if p[0] >= pts[0][0] + warmup_min * 60] if pts else []
+        w = warm[key]
+        if len(w) < 3:
+            info.append((None, f"RSS {name}: {len(pts)} samples, too few after the {warmup_min:g} min warm-up"))
+            continue
+        k, se = common_slope([w])
+        info.append((None, f"RSS {name}: {w[0][1]:.0f} MB after warm-up, end {w[-1][1]:.0f} MB, peak "
+                           f"{max(v for _, v in pts):.0f} MB, slope {k:+.2f} +- {se:.2f} MB/min over "
+                           f"{(w[-1][0] - w[0][0]) / 60:.1f} min"))
+    lw = [warm[k] for k in ("learner1", "learner2") if len(warm[k]) >= 3]
+    if lw:
+        k, se = common_slope(lw)
+        minutes = sum((w[-1][0] - w[0][0]) / 60 for w in lw)
+        info.append((k <= learner_limit, f"RSS learner: one slope over its {len(lw)} process(es) after warm-up, "
+                                         f"{k:+.2f} +- {se:.2f} MB/min over {minutes:.1f} min (limit {learner_limit:g})"))
+    if len(warm["actors"]) >= 3:
+        k, se = common_slope([warm["actors"]])
+        info.append((k <= actor_limit, f"RSS actors: slope of the mean per process {k:+.2f} +- {se:.2f} MB/min "
+                                       f"(limit {actor_limit:g})"))
+    return info
+
+
+def judge_rss(csv_path: Path, args: argparse.Namespace) -> int:
+    """The RSS checks of a finished soak, from its rss.csv (exit 1 when one fails)."""
+    import csv
+    rss: dict[str, list[tuple[float, float]]] = {"learner1": [], "learner2": [], "actors": []}
+    with open(csv_path) as fh:
+        for row in csv.DictReader(fh):
+            if row["process"] in rss:
+                rss[row["process"]].append((float(row["t_s"]), float(row["rss_mb"])))
+    ok = True
+    for passed, text in rss_checks(rss, args.warmup, args.max_learner_slope, args.max_actor_slope):
+        ok &= passed is not False
+        print(("     " if passed is None else "ok   " if passed else "FAIL ") + text)
+    return 0 if ok else 1
+
+
 def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
            rss: dict[str, list[tuple[float, float]]], before: dict | None) -> int:
     lines = metrics(run_dir)
@@ -272,18 +337,11 @@ def report(args, run_dir: Path, soak_dir: Path, log: Path, events: list[dict],
         ok &= bool(cond)
         out.append(("ok   " if cond else "FAIL ") + text)
 
-    def rss_line(name: str, pts: list[tuple[float, float]], limit: float) -> None:
-        warm = [p for p in pts if p[0] >= pts[0][0] + args.warmup * 60] if pts else []
-        if len(warm) < 3:
-            out.append(f"     RSS {name}: {len(pts)} samples, too few after the {args.warmup:g} min warm-up")
-            return
-        k = slope(warm)
-        check(k <= limit, f"RSS {name}: {warm[0][1]:.0f} MB after warm-up, end {warm[-1][1]:.0f} MB, peak "
-                          f"{max(v for _, v in pts):.0f} MB, slope {k:+.2f} MB/min over "
-                          f"{(warm[-1][0] - warm[0][0]) / 60:.1f} min (limit {limit:g})")
-    rss_line("learner (before restart)", rss["learner1"], args.max_learner_slope)
-    rss_line("learner (after restart)", rss["learner2"], args.max_learner_slope)
-    rss_line("actor (mean per process)", rss["actors"], args.max_actor_slope)
+    for passed, text in rss_checks(rss, args.warmup, args.max_learner_slope, args.max_actor_slope):
+        if passed is None:
+            out.append("     " + text)
+        else:
+            check(passed, text)
     for e in (e for e in events if e["kind"] == "flood"):
         before_f = [v for t, v in rss["learner1"] + rss["learner2"] if t < e["t"]][-1:]
         peak = max((v for t, v in rss["learner1"] + rss["learner2"] if e["t"] <= t <= e["t_end"] + 60), default=None)
