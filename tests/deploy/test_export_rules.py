@@ -478,14 +478,9 @@ def test_graph_normalises_a_near_constant_feature_like_the_policy(policies, tmp_
     assert len(set(want.tolist())) > 1
 
 
-def test_export_of_a_uav_only_source_into_an_existing_folder(tmp_path, monkeypatch) -> None:
-    """No ugv.pt: one graph, one agent; the layout is the source's (model.json says complex)."""
-    src = tmp_path / "src"
-    src.mkdir()
-    shutil.copy(MODEL / "uav.pt", src / "uav.pt")
-    (src / "model.json").write_text(json.dumps({"layout": "complex", "run_id": "solo"}))
-    out = tmp_path / "out"
-    out.mkdir()
+
+def _spy_recordings(monkeypatch) -> list:
+    """(agents, layout, n) of every record_observations call from now on."""
     recorded = []
     real = ex.record_observations
 
@@ -494,6 +489,18 @@ def test_export_of_a_uav_only_source_into_an_existing_folder(tmp_path, monkeypat
         return real(policies, layout, n, *a, **k)
 
     monkeypatch.setattr(ex, "record_observations", spy)
+    return recorded
+
+
+def test_export_of_a_uav_only_source_into_an_existing_folder(tmp_path, monkeypatch) -> None:
+    """No ugv.pt: one graph, one agent; the layout is the source's (model.json says complex)."""
+    src = tmp_path / "src"
+    src.mkdir()
+    shutil.copy(MODEL / "uav.pt", src / "uav.pt")
+    (src / "model.json").write_text(json.dumps({"layout": "complex", "run_id": "solo"}))
+    out = tmp_path / "out"
+    out.mkdir()
+    recorded = _spy_recordings(monkeypatch)
     m = ex.export(src, out, parity_observations=8)
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "uav.onnx"]
     assert set(m["agents"]) == set(m["parity"]) == {"uav"} and m["layout"] == "complex"
@@ -521,14 +528,7 @@ def test_verify_checks_parity_of_the_agents_in_the_manifest(exported, tmp_path, 
     m["layout"] = "complex"
     (solo / "ugv.onnx").unlink()
     (solo / "manifest.json").write_text(json.dumps(m))
-    recorded = []
-    real = ex.record_observations
-
-    def spy(policies, layout, n, *a, **k):
-        recorded.append((sorted(policies), layout, n))
-        return real(policies, layout, n, *a, **k)
-
-    monkeypatch.setattr(ex, "record_observations", spy)
+    recorded = _spy_recordings(monkeypatch)
     assert set(ex.verify(solo, parity_observations=3)) == {"uav"}
     assert recorded == [(["uav"], "complex", 3)]         # the manifest's agents and layout
 
