@@ -40,6 +40,8 @@ VARIANTS: tuple[Variant, ...] = (
     # only the UGV: twice the rocks of the protocol's draw (the generator places what fits)
     Variant("more-rocks", "recipe + 4-8 rocks (the protocol: 2-6)",
             {"env.ranges": {"rocks": [4, 8]}}, tuple(range(5))),
+    Variant("yaw-rocks", "recipe + start headings (+-30 deg) + 4-8 rocks",
+            {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [4, 8]}}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")
