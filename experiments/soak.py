@@ -79,11 +79,6 @@ def rss_mb(procs: list[Any]) -> list[float]:
     return vals
 
 
-def slope(points: list[tuple[float, float]]) -> float:
-    """Least-squares MB per minute."""
-    return common_slope([points])[0]
-
-
 def common_slope(segments: list[list[tuple[float, float]]]) -> tuple[float, float]:
     """One least-squares slope (MB/min) for several segments of (seconds, MB), each with its own
     intercept (the learner before and after its restart), and the slope's standard error from
@@ -281,9 +276,9 @@ def rss_checks(rss: dict[str, list[tuple[float, float]]], warmup_min: float, lea
     """The RSS lines of the report as (passed, text); passed is None for a line that only informs.
 
     The learner's check is one slope over both of its processes after each one's warm-up (an
-    intercept each): its RSS is a sawtooth of tens of MB (update and ingest working sets taken
-    and given back), and a 20-minute window alone resolves a slope only to about +-0.4 MB/min
-    (soak-v10), coarser than the 0.5 limit. Each process's own slope is printed beside it."""
+    intercept each): its RSS is a sawtooth (working sets taken and given back), and one
+    process's window alone resolves a slope too coarsely for the limit (docs/distributed.md,
+    "Soak"). Each process's own slope is printed beside it."""
     info: list[tuple[bool | None, str]] = []
     warm: dict[str, list[tuple[float, float]]] = {}
     for name, key in (("learner (before restart)", "learner1"), ("learner (after restart)", "learner2"),
