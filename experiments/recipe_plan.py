@@ -33,15 +33,16 @@ VARIANTS: tuple[Variant, ...] = (
                             "ugv_start_box": [[1.0, 3.0], [-3.0, 3.0]]}}, tuple(range(5))),
     Variant("paper-schedule", "recipe, schedules over the paper's 1e7 steps",
             {"max_steps": 10_000_000}, tuple(range(5))),
-    # candidates: the recipe with one change added (a candidate for the next recipe)
-    Variant("start-yaw", "recipe + start headings redrawn (+-30 deg)",
-            {"env.ranges": {"start_yaw_deg": 30.0}}, tuple(range(5))),
-    # complex's failures are the UGV hitting rocks (experiments.collision_sites), and rocks block
-    # only the UGV: twice the rocks of the protocol's draw (the generator places what fits)
-    Variant("more-rocks", "recipe + 4-8 rocks (the protocol: 2-6)",
-            {"env.ranges": {"rocks": [4, 8]}}, tuple(range(5))),
-    Variant("yaw-rocks", "recipe + start headings (+-30 deg) + 4-8 rocks",
-            {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [4, 8]}}, tuple(range(5))),
+    # 4-8 rocks became the recipe (learner/configs/recipe.yaml says why): this is the recipe before
+    # it, with the protocol's 2-6 rocks
+    Variant("protocol-rocks", "recipe, the protocol's 2-6 rocks (the second recipe)",
+            {"env.ranges.rocks": [2, 6]}, tuple(range(5))),
+    # candidates: the recipe with one change added. start-yaw ran on the second recipe (2-6 rocks),
+    # before 4-8 rocks were adopted; yaw-rocks is start headings on the recipe as it is now
+    Variant("start-yaw", "second recipe (2-6 rocks) + start headings redrawn (+-30 deg)",
+            {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [2, 6]}}, tuple(range(5))),
+    Variant("yaw-rocks", "recipe + start headings redrawn (+-30 deg)",
+            {"env.ranges.start_yaw_deg": 30.0}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")

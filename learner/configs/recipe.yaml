@@ -14,10 +14,19 @@ max_steps: 3000000
 # (3-8 pillars, 2-8 rocks, +-3 m starts, +-2.5 m victim) were the first recipe: on seeds 0 and 2
 # they did worse on complex (47.5 % and 35.8 % against 88.8 % and 46.8 %; docs/learning.md), so
 # they are an ablation variant now (experiments/recipe_plan.py "wide-ranges"), not the default.
+#
+# ours: 4-8 rocks per episode instead of the protocol's 2-6 (the generator places what fits). The
+# policies trained on 2-6 rocks fail on complex mostly because the UGV hits a rock
+# (experiments.collision_sites: 37 % of seed 0's complex episodes end at one rock); rocks block only
+# the UGV, so more of them teach it to steer round them. On seeds 0 and 1, complex went from 67.6 %
+# (2-6 rocks, seed 0) to 99.8 % and 90.2 % (docs/learning.md; ablation "protocol-rocks"). Still the
+# original geometry: the tunnels, fork and branches are the paper's.
 env:
   layout: original
   randomize: obstacles
   randomize_vehicle: false
+  ranges:
+    rocks: [4, 8]
 
 stage:
   # Algorithm 1's gate, shortened: 20 consecutive good windows of 10,000 UAV steps (the paper: 50).
