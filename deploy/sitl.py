@@ -252,14 +252,16 @@ class MineSITL:
         """Lockstep: each vehicle that streams setpoints must answer the last telemetry tick.
 
         While an episode runs that is every acting vehicle in OFFBOARD; before it starts, every
-        vehicle whose previous setpoint answered the tick before (so a frozen world waiting for
-        arming cannot run its clock past the setpoint-loss timeout while a client is busy)."""
+        vehicle streaming this episode whose last setpoint answered a tick within the setpoint-loss
+        timeout. So a frozen world waiting for arming cannot run its clock past that timeout while a
+        client is busy, even one that lags a few ticks behind (the world runs ahead at 10x real time
+        until the first setpoint lands); a client that stopped streaming no longer holds it."""
         last_sent = self.now_ms  # the telemetry streamed at the end of the previous loop
         if self.state == "running":
             waiting = [v for a, v in self.vehicles.items() if a in self.env.agents and v.offboard and v.armed]
         else:
-            prev = last_sent - int(round(self.dt_ms))
-            waiting = [v for v in self.vehicles.values() if v.setpoint_tag_ms >= max(0, prev - 1)]
+            waiting = [v for v in self.vehicles.values()
+                       if v.setpoint_tag_ms >= 0 and last_sent - v.setpoint_tag_ms < v.loss_timeout_ms]
         deadline = time.monotonic() + 1.0
         while any(v.setpoint_tag_ms < last_sent for v in waiting):
             if time.monotonic() > deadline:
