@@ -21,6 +21,17 @@ EVAL_KEYS = ("episodes", "seed", "success_rate", "ci95", "uav_arrival_rate", "co
              "mean_episode_s")
 
 
+def randomization_short(env: dict) -> str:
+    """The models table's words for a run's env: the recipe's draws, and any range set apart from
+    the generator's defaults (``minesar.sim.layout.jitter_layout``)."""
+    ranges = env.get("ranges") or {}
+    parts = [f"{k.replace('_', ' ')} {v[0]}-{v[1]}" if isinstance(v, (list, tuple)) and len(v) == 2
+             and not isinstance(v[0], (list, tuple)) else f"{k.replace('_', ' ')} {v}"
+             for k, v in sorted(ranges.items())]
+    return ("the MineSAR recipe (obstacles, victim distance and start poses redrawn"
+            + (f"; {', '.join(parts)}" if parts else "") + ")")
+
+
 def ship(result_path: Path, name: str, runs: Path, models: Path) -> Path:
     r = json.loads(result_path.read_text())
     run = runs / r["run_id"]
@@ -46,7 +57,7 @@ def ship(result_path: Path, name: str, runs: Path, models: Path) -> Path:
     model = {
         "name": name, "layout": env.get("layout", "original"), "run_id": r["run_id"],
         "randomization": f"randomize: {env.get('randomize')} with ranges {env.get('ranges')} (learner/configs/recipe.yaml)",
-        "randomization_short": "the MineSAR recipe (obstacle/victim/start randomness, wider ranges)",
+        "randomization_short": randomization_short(env),
         "command": r["commands"]["train"], "env_steps": r["env_steps"], "wall_s": r["wall_s"], "stage": r["stage"],
         "stage2_at_env_steps": r.get("stage2_at_env_steps"),
         "first_eval_at_95": good or None,

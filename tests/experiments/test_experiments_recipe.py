@@ -61,6 +61,11 @@ def test_tables_count_seeds_that_meet_both_goals_and_keep_loaded_runs_out_of_the
     assert "(loaded)" in text and "| PPO2-ICM, MineSAR recipe | 3 | 2 of 3 |" in text
 
 
+def test_the_models_table_names_the_ranges_a_run_set():
+    from experiments.ship_model import randomization_short
+    assert randomization_short({"ranges": {"rocks": [4, 8]}}).endswith("redrawn; rocks 4-8)")
+
+
 def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_path):
     import shutil
 
@@ -87,5 +92,6 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
     m = json.loads((out / "model.json").read_text())
     assert m["eval"]["complex"]["success_rate"] == 0.9 and m["run_id"] == "recipe-s0"
     assert "| `recipe-s0` |" in models_table.table(tmp_path)
+    assert m["randomization_short"] == "the MineSAR recipe (obstacles, victim distance and start poses redrawn)"
     with pytest.raises(FileExistsError):
         ship_model.ship(res, "recipe-s0", runs, models)
