@@ -42,6 +42,7 @@ from deploy.autopilot import PX4, Profile, profile_for
 from deploy.envelope import TiltGuard
 from deploy.link import UdpLink
 from deploy.manifest import load_manifest, ugv_command_table
+from deploy.reference import AttitudeReference
 from deploy.runtime import OnnxPolicy
 from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
@@ -60,6 +61,7 @@ BRIDGE_SYSTEM = BRIDGE_SYSTEM_ID
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
 PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
+UAV_SETPOINTS = ("rates", "attitude")  # what the UAV is sent: deploy/reference.py says why "attitude"
 
 
 def _to_mine(item: Any, off: tuple[float, float, float, float]) -> Any:
@@ -79,6 +81,17 @@ def _to_mine(item: Any, off: tuple[float, float, float, float]) -> Any:
         return Attitude(item.roll, item.pitch, math.atan2(math.sin(item.yaw - yaw), math.cos(item.yaw - yaw)),
                         item.rollspeed, item.pitchspeed, item.yawspeed, item.time_boot_ms)
     return item
+
+
+def _to_local_q(q: tuple[float, float, float, float], off: tuple[float, float, float, float] | None
+                ) -> tuple[float, float, float, float]:
+    """A mine-frame attitude in the autopilot's local frame (``_to_mine``'s inverse): q_yaw(yaw) (x) q."""
+    if off is None:
+        return q
+    yaw = off[3]
+    cw, sz = math.cos(yaw / 2), math.sin(yaw / 2)
+    w, x, y, z = q
+    return (cw * w - sz * z, cw * x - sz * y, cw * y + sz * x, cw * z + sz * w)
 
 
 class VehicleLost(RuntimeError):
@@ -128,7 +141,7 @@ class FlightBridge:
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
                  lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
                  uav_sensors: str | None = None, tilt_guard: bool | None = None,
-                 reboot_stuck_s: float | None = None) -> None:
+                 reboot_stuck_s: float | None = None, uav_setpoint: str = "rates") -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -153,6 +166,13 @@ class FlightBridge:
         # crash); never set against a real vehicle
         self.reboot_stuck_s = reboot_stuck_s
         self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]), lookahead_s=0.15)
+        # "rates": the policy's body rates (the contract); "attitude": the training vehicle's attitude
+        # under them as the target, rates as feed-forward (deploy/reference.py; ArduPilot only)
+        if uav_setpoint not in UAV_SETPOINTS:
+            raise ValueError(f"uav_setpoint must be one of {UAV_SETPOINTS}, got {uav_setpoint!r}")
+        self.uav_setpoint = uav_setpoint
+        self.reference = AttitudeReference(self.manifest["vehicle"]["uav_params"], self.scales,
+                                           float(self.manifest["control_hz"]))
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
@@ -196,20 +216,29 @@ class FlightBridge:
 
     def _send_uav(self, tick: int, t_recv: float) -> None:
         side = self.sides["uav"]
+        attitude = self.uav_setpoint == "attitude" and side.profile is not PX4
+        a = self.uav_obs.attitude
         if self.announced and not self.running and side.profile is not PX4:
             # ArduPilot flies what it gets at once (no OFFBOARD-style gate): until the episode
             # starts, level and hover thrust, so nothing winds up its rate integrators on the stand
             act = np.zeros(4, np.float32)
             cmd = RateThrustCommand(0.0, 0.0, 0.0, self.scales.hover_thrust)
+            if attitude and a is not None:
+                self.reference.reset((a.w, a.x, a.y, a.z))  # the episode's reference starts where it stands
         else:
             obs = self.uav_obs.observation(self.uav_prev)
             act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
             cmd = action_to_command(act, self.scales)
             guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4
-            if guard and self.uav_obs.attitude is not None:
-                a = self.uav_obs.attitude
+            if guard and not attitude and a is not None:
                 cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z), (a.rollspeed, a.pitchspeed, a.yawspeed))
-        self._send(side, self.uav_encoder.encode(cmd, tick & 0xFFFFFFFF))
+        if attitude and self.reference.started and self.running:
+            q, (p, qr, r) = self.reference.step(cmd)
+            frame = self.uav_encoder.encode_attitude(_to_local_q(q, side.frame_offset),
+                                                     RateThrustCommand(p, qr, r, cmd.thrust), tick & 0xFFFFFFFF)
+        else:
+            frame = self.uav_encoder.encode(cmd, tick & 0xFFFFFFFF)
+        self._send(side, frame)
         self.latency_ms["uav"].append((time.perf_counter() - t_recv) * 1e3)
         self.uav_sent = act
         self.sides["uav"].setpoints_sent += 1

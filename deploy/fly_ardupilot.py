@@ -36,7 +36,7 @@ FIRMWARE_PARAMS = {"FENCE_ENABLE": 0, "FS_THR_ENABLE": 0, "BATT_MONITOR": 0, "SE
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
         workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
         extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
-        tilt_guard: bool = True) -> dict[str, Any]:
+        tilt_guard: bool = True, uav_setpoint: str = "rates") -> dict[str, Any]:
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -65,7 +65,8 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     sitl.start()
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
                           uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
-                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0)
+                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0,
+                          uav_setpoint=uav_setpoint)
     try:
         summary = bridge.run()
     finally:
@@ -78,7 +79,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         sitl.stop()
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
-                           "tilt_guard": tilt_guard,
+                           "tilt_guard": tilt_guard, "uav_setpoint": uav_setpoint,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
     try:
         out["world"] = json.loads(world_json.read_text())
@@ -100,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the result here")
     ap.add_argument("--no-tilt-guard", action="store_true",
                     help="do not keep the training vehicle's tilt limit in the bridge (deploy/envelope.py)")
+    ap.add_argument("--uav-setpoint", choices=("rates", "attitude"), default="rates",
+                    help="send the policy's body rates (default), or the training vehicle's attitude under them "
+                         "as the target with rates as feed-forward (deploy/reference.py)")
     args = ap.parse_args(argv)
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
@@ -108,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
     out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
-              tilt_guard=not args.no_tilt_guard)
+              tilt_guard=not args.no_tilt_guard, uav_setpoint=args.uav_setpoint)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     b, w = out["bridge"], out["world"] or {}

@@ -63,30 +63,53 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 
 
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
-                  params: dict[str, float] | None = None) -> dict:
+                  params: dict[str, float] | None = None, uav_setpoint: str = "rates") -> dict:
     from deploy.fly_ardupilot import fly
-    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params)
+    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params, uav_setpoint=uav_setpoint)
     w = o["world"] or {}
     return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
-            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {},
+            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {}, "uav_setpoint": uav_setpoint,
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
+VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
+                  "ardupilot-attitude": "ArduCopter, attitude targets (deploy/reference.py)"}
+
+
+def variant_key(firmware_params: list[str], uav_setpoint: str) -> str:
+    """Where an ArduCopter run's result goes: the plain run, or a variant (its own table column)."""
+    key = "ardupilot"
+    if uav_setpoint != "rates":
+        key += f"-{uav_setpoint}"
+    if firmware_params:
+        key += "-tuned"
+    return key
+
+
 def table(data: dict) -> str:
-    tuned = any("ardupilot-tuned" in e for e in data["runs"].values())
-    rows = ["| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |"
-            + (" ArduCopter, rate loop tuned |" if tuned else ""), "|---|---|---|---|---|---|---|" + ("---|" if tuned else "")]
+    extra = sorted({k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")})
+    head = "| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |"
+    for k in extra:
+        head += f" {VARIANT_LABELS.get(k, k)} | gap |"
+    rows = [head, "|---|---|---|---|---|---|---|" + "---|---|" * len(extra)]
+
+    def pct(r: dict | None) -> str:
+        return "-" if not r or r.get("success_rate") is None else f"{100 * r['success_rate']:.0f} %"
+
+    def gap(ev: dict | None, fw: dict | None) -> str:
+        if not ev or not fw or fw.get("success_rate") is None:
+            return "-"
+        return f"{100 * (ev['success_rate'] - fw['success_rate']):+.0f} points"
     for key in sorted(data["runs"]):
         e = data["runs"][key]
         model, layout = key.split("/")
-        pct = lambda r: "-" if not r or r.get("success_rate") is None else f"{100 * r['success_rate']:.0f} %"  # noqa: E731
-        gap = "-"
-        if e.get("eval") and e.get("ardupilot") and e["ardupilot"].get("success_rate") is not None:
-            gap = f"{100 * (e['eval']['success_rate'] - e['ardupilot']['success_rate']):+.0f} points"
         n = (e.get("ardupilot") or e.get("sitl") or e.get("eval") or {}).get("episodes", "-")
-        rows.append(f"| {model} | {layout} | {n} | {pct(e.get('eval'))} | {pct(e.get('sitl'))} | "
-                    f"{pct(e.get('ardupilot'))} | {gap} |" + (f" {pct(e.get('ardupilot-tuned'))} |" if tuned else ""))
+        row = (f"| {model} | {layout} | {n} | {pct(e.get('eval'))} | {pct(e.get('sitl'))} | "
+               f"{pct(e.get('ardupilot'))} | {gap(e.get('eval'), e.get('ardupilot'))} |")
+        for k in extra:
+            row += f" {pct(e.get(k))} | {gap(e.get('eval'), e.get(k))} |"
+        rows.append(row)
     return "\n".join(rows) + "\n"
 
 
@@ -120,6 +143,9 @@ def main() -> int:
     ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
     ap.add_argument("--firmware-param", action="append", default=[], metavar="NAME=VALUE",
                     help="an ArduCopter parameter for the ardupilot runner (repeatable); results go under 'ardupilot-tuned'")
+    ap.add_argument("--uav-setpoint", choices=("rates", "attitude"), default="rates",
+                    help="what the bridge sends ArduCopter (deploy.fly_ardupilot --uav-setpoint); "
+                         "results of 'attitude' go under 'ardupilot-attitude'")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
     ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
                     help="only print the rate-step table of these python -m deploy.rate_step --json files")
@@ -147,9 +173,10 @@ def main() -> int:
                     r = run_sitl(policy, layout, args.episodes, args.seed)
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
-                    r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None)
+                    r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
+                                      args.uav_setpoint)
                 r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
-                entry[runner + ("-tuned" if runner == "ardupilot" and args.firmware_param else "")] = r
+                entry[variant_key(args.firmware_param, args.uav_setpoint) if runner == "ardupilot" else runner] = r
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 out.parent.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps(data, indent=2))

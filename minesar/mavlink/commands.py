@@ -4,6 +4,11 @@ Every UAV action in [-1, 1]^4 becomes a MAVLink 2 SET_ATTITUDE_TARGET (#82) with
 ``type_mask = 128`` (attitude ignored, body rates and thrust used), body rates in rad/s and a
 collective thrust in 0..1. The simulator and a real flight bridge both go through these bytes,
 so a trained policy drives a real vehicle with the same scales (shipped in the policy manifest).
+
+A bridge may instead send the attitude the training vehicle would reach under those commands
+(``CommandEncoder.encode_attitude``: ``type_mask = 0``, the quaternion as the target, body rates
+as feed-forward, the same thrust; ``deploy/reference.py``): the autopilot's attitude loop then
+holds the training vehicle's tilt limit, which its rate loop does not have.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from ._link import FrameReader, FrameWriter, _check_u8, mavlink2
 
 __all__ = [
     "TYPE_MASK_IGNORE_ATTITUDE",
+    "TYPE_MASK_ATTITUDE_AND_RATES",
     "CommandScales",
     "RateThrustCommand",
     "action_to_command",
@@ -27,6 +33,7 @@ __all__ = [
 ]
 
 TYPE_MASK_IGNORE_ATTITUDE = 128
+TYPE_MASK_ATTITUDE_AND_RATES = 0   # nothing ignored: the quaternion is the target, the rates feed-forward
 _IDENTITY_Q = (1.0, 0.0, 0.0, 0.0)
 _SetAttitudeTarget = mavlink2.MAVLink_set_attitude_target_message
 
@@ -158,20 +165,37 @@ class CommandEncoder:
 
     def encode(self, cmd: RateThrustCommand, time_boot_ms: int) -> bytes:
         """One framed (and, with a key, signed) SET_ATTITUDE_TARGET."""
-        r, p, y, t = cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, cmd.thrust
-        if not (math.isfinite(r) and math.isfinite(p) and math.isfinite(y)):
-            raise ValueError(f"command rates must be finite, got {cmd!r}")
-        if not 0.0 <= t <= 1.0:  # also false for NaN
-            raise ValueError(f"command thrust must be in 0..1, got {t!r}")
-        if time_boot_ms < 0:
-            raise ValueError(f"time_boot_ms must be >= 0, got {time_boot_ms!r}")
+        _check_command(cmd, time_boot_ms)
         m = self._msg
         m.time_boot_ms = int(time_boot_ms) & 0xFFFFFFFF
-        m.body_roll_rate = r
-        m.body_pitch_rate = p
-        m.body_yaw_rate = y
-        m.thrust = t
+        m.body_roll_rate = cmd.roll_rate
+        m.body_pitch_rate = cmd.pitch_rate
+        m.body_yaw_rate = cmd.yaw_rate
+        m.thrust = cmd.thrust
         return self._writer.pack(m)
+
+    def encode_attitude(self, q: Sequence[float], cmd: RateThrustCommand, time_boot_ms: int) -> bytes:
+        """A SET_ATTITUDE_TARGET with attitude ``q`` (w, x, y, z, unit) as the target, ``cmd``'s body
+        rates as feed-forward and its thrust (type_mask 0)."""
+        _check_command(cmd, time_boot_ms)
+        qw, qx, qy, qz = (float(v) for v in q)
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not (math.isfinite(n) and abs(n - 1.0) < 1e-3):
+            raise ValueError(f"attitude target must be a finite unit quaternion, got {tuple(q)!r}")
+        m = _SetAttitudeTarget(int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component,
+                               TYPE_MASK_ATTITUDE_AND_RATES, (qw, qx, qy, qz), cmd.roll_rate, cmd.pitch_rate,
+                               cmd.yaw_rate, cmd.thrust)
+        return self._writer.pack(m)
+
+
+def _check_command(cmd: RateThrustCommand, time_boot_ms: int) -> None:
+    r, p, y, t = cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, cmd.thrust
+    if not (math.isfinite(r) and math.isfinite(p) and math.isfinite(y)):
+        raise ValueError(f"command rates must be finite, got {cmd!r}")
+    if not 0.0 <= t <= 1.0:  # also false for NaN
+        raise ValueError(f"command thrust must be in 0..1, got {t!r}")
+    if time_boot_ms < 0:
+        raise ValueError(f"time_boot_ms must be >= 0, got {time_boot_ms!r}")
 
 
 class CommandDecoder:
