@@ -10,6 +10,9 @@ Both read the same SET_ATTITUDE_TARGET (body rates + thrust, type_mask 128), but
   is thrust, not a climb rate (ArduCopter/mode.h, Option::SetAttitudeTarget_ThrustAsThrust);
   ``ATC_ANGLE_BOOST = 0`` so the firmware adds no tilt compensation to the policy's thrust
   (ModeGuided::angle_control_run -> set_throttle_out(thrust, apply_angle_boost=true));
+  and it reads ``MOT_THST_HOVER``, the airframe's hover throttle: the policy's thrust is scaled by
+  MOT_THST_HOVER / the manifest's hover thrust, so an airframe with thrust to spare (it hovers
+  lower) keeps that margin for attitude control instead of climbing;
 - streams: ArduPilot sends telemetry only when asked (MAV_CMD_SET_MESSAGE_INTERVAL);
 - order: PX4 refuses OFFBOARD without setpoints, so the bridge streams, arms, then switches;
   ArduPilot accepts GUIDED_NOGPS on the ground, so the bridge switches, then arms.
@@ -37,6 +40,8 @@ ROVER_MODES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6:
 COPTER_GUIDED_NOGPS, COPTER_BRAKE = 20, 17
 ROVER_GUIDED, ROVER_HOLD = 15, 4
 GUID_OPTIONS_THRUST_AS_THRUST = 8  # bit 3
+HOVER_PARAM = "MOT_THST_HOVER"     # ArduCopter's hover throttle (learnt in flight with MOT_HOVER_LEARN)
+HOVER_RANGE = (0.05, 0.9)
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,7 @@ class RequiredParam:
     fix: Callable[[float], float]
     why: str
     integer: bool = True
+    settable: bool = True   # False: a property of the vehicle, read and checked, never set by the bridge
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,9 @@ ARDUCOPTER = Profile(
                       "bit 3 (8) makes SET_ATTITUDE_TARGET thrust a thrust; without it ArduCopter reads it as a climb rate"),
         RequiredParam("ATC_ANGLE_BOOST", lambda v: v == 0, lambda v: 0.0,
                       "0: no angle boost added to the policy's thrust (the policy compensates tilt itself)"),
+        RequiredParam(HOVER_PARAM, lambda v: HOVER_RANGE[0] <= v <= HOVER_RANGE[1], lambda v: v,
+                      f"the throttle that hovers this airframe ({HOVER_RANGE[0]:g}-{HOVER_RANGE[1]:g}): the bridge "
+                      "scales the policy's thrust so that its hover is the vehicle's", integer=False, settable=False),
     ),
     streams=_AP_STREAMS)
 

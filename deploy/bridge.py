@@ -38,11 +38,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import px4
-from deploy.autopilot import PX4, Profile, profile_for
+from deploy.autopilot import HOVER_PARAM, PX4, Profile, profile_for
 from deploy.envelope import TiltGuard
 from deploy.link import UdpLink
 from deploy.manifest import load_manifest, ugv_command_table
-from deploy.reference import AttitudeReference
 from deploy.runtime import OnnxPolicy
 from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
@@ -61,7 +60,6 @@ BRIDGE_SYSTEM = BRIDGE_SYSTEM_ID
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
 PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
-UAV_SETPOINTS = ("rates", "attitude")  # what the UAV is sent: deploy/reference.py says why "attitude"
 
 
 def _to_mine(item: Any, off: tuple[float, float, float, float]) -> Any:
@@ -141,7 +139,7 @@ class FlightBridge:
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
                  lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
                  uav_sensors: str | None = None, tilt_guard: bool | None = None,
-                 reboot_stuck_s: float | None = None, uav_setpoint: str = "rates") -> None:
+                 reboot_stuck_s: float | None = None) -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -166,13 +164,11 @@ class FlightBridge:
         # crash); never set against a real vehicle
         self.reboot_stuck_s = reboot_stuck_s
         self.tilt_guard = TiltGuard(float(self.manifest["vehicle"]["uav_params"]["max_tilt_deg"]), lookahead_s=0.15)
-        # "rates": the policy's body rates (the contract); "attitude": the training vehicle's attitude
-        # under them as the target, rates as feed-forward (deploy/reference.py; ArduPilot only)
-        if uav_setpoint not in UAV_SETPOINTS:
-            raise ValueError(f"uav_setpoint must be one of {UAV_SETPOINTS}, got {uav_setpoint!r}")
-        self.uav_setpoint = uav_setpoint
-        self.reference = AttitudeReference(self.manifest["vehicle"]["uav_params"], self.scales,
-                                           float(self.manifest["control_hz"]))
+        # the vehicle's hover throttle over the policy's: 1 for PX4 (deploy.sitl is the training
+        # vehicle); for ArduCopter from MOT_THST_HOVER once read (_preflight): an airframe with more
+        # thrust to spare than the training vehicle hovers at a lower throttle, and the policy's
+        # thrust is scaled so that its hover is the vehicle's
+        self.thrust_scale = 1.0
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
@@ -216,26 +212,30 @@ class FlightBridge:
 
     def _send_uav(self, tick: int, t_recv: float) -> None:
         side = self.sides["uav"]
-        attitude = self.uav_setpoint == "attitude" and side.profile is not PX4
-        a = self.uav_obs.attitude
-        if self.announced and not self.running and side.profile is not PX4:
+        # (an autopilot not yet recognised from its HEARTBEAT gets the PX4 contract's rates)
+        level_hold = self.announced and not self.running and side.profile not in (None, PX4)
+        if level_hold:
             # ArduPilot flies what it gets at once (no OFFBOARD-style gate): until the episode
-            # starts, level and hover thrust, so nothing winds up its rate integrators on the stand
+            # starts, a level attitude at the measured heading and hover thrust. A rate command
+            # would let its attitude target drift from the pose the stand holds, and the error
+            # would wind up its integrators until the motors saturate (and never lift to start)
             act = np.zeros(4, np.float32)
             cmd = RateThrustCommand(0.0, 0.0, 0.0, self.scales.hover_thrust)
-            if attitude and a is not None:
-                self.reference.reset((a.w, a.x, a.y, a.z))  # the episode's reference starts where it stands
         else:
             obs = self.uav_obs.observation(self.uav_prev)
             act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
             cmd = action_to_command(act, self.scales)
             guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4
-            if guard and not attitude and a is not None:
+            a = self.uav_obs.attitude
+            if guard and a is not None:
                 cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z), (a.rollspeed, a.pitchspeed, a.yawspeed))
-        if attitude and self.reference.started and self.running:
-            q, (p, qr, r) = self.reference.step(cmd)
-            frame = self.uav_encoder.encode_attitude(_to_local_q(q, side.frame_offset),
-                                                     RateThrustCommand(p, qr, r, cmd.thrust), tick & 0xFFFFFFFF)
+        if self.thrust_scale != 1.0:
+            cmd = RateThrustCommand(cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, min(1.0, cmd.thrust * self.thrust_scale))
+        a = self.uav_obs.attitude
+        if level_hold and a is not None:
+            yaw = math.atan2(2.0 * (a.w * a.z + a.x * a.y), 1.0 - 2.0 * (a.y * a.y + a.z * a.z))
+            level = _to_local_q((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), side.frame_offset)
+            frame = self.uav_encoder.encode_attitude(level, cmd, tick & 0xFFFFFFFF)
         else:
             frame = self.uav_encoder.encode(cmd, tick & 0xFFFFFFFF)
         self._send(side, frame)
@@ -405,6 +405,9 @@ class FlightBridge:
     def _param_refusal(self, side: VehicleSide, req, why: str) -> str:
         have = (side.params or {}).get(req.name)
         now = "never reported" if have is None else f"is {have:g}"
+        if not req.settable:
+            return (f"{side.name} ({side.profile.name}): {req.name} {now} ({why}). {req.why}. Refusing to fly: "
+                    f"check it on the vehicle (e.g. MAVProxy: param show {req.name})")
         want = req.fix(have if have is not None else 0.0)
         return (f"{side.name} ({side.profile.name}): {req.name} {now} and could not be set to {want:g} ({why}). "
                 f"{req.why}. Refusing to fly: set it on the vehicle (e.g. MAVProxy: param set {req.name} {want:g})")
@@ -426,8 +429,17 @@ class FlightBridge:
         missing = [r for r in prof.required if not (r.name in seen and r.ok(seen[r.name]))]
         if not missing:
             side.params_ok = True
-            self.log(f"[bridge] {side.name}: " + ", ".join(f"{r.name}={seen[r.name]:g}" for r in prof.required))
+            hover = seen.get(HOVER_PARAM)
+            if side.name == "uav" and hover is not None:
+                self.thrust_scale = hover / self.scales.hover_thrust
+            self.log(f"[bridge] {side.name}: " + ", ".join(f"{r.name}={seen[r.name]:g}" for r in prof.required)
+                     + (f" (thrust x{self.thrust_scale:.3g}: the policy hovers at {self.scales.hover_thrust:g})"
+                        if hover is not None else ""))
             return
+        fixed = next((r for r in missing if r.name in seen and not r.settable), None)
+        if fixed is not None:
+            raise VehicleRefused(f"{side.name} ({prof.name}): {fixed.name} is {seen[fixed.name]:g}, outside what the "
+                                 f"bridge can fly with: {fixed.why}. Refusing to fly")
         if side.param_attempts >= PARAM_ATTEMPTS:
             r = missing[0]
             why = "no PARAM_VALUE answered" if r.name not in seen else "the vehicle kept the old value"

@@ -33,10 +33,24 @@ FIRMWARE_PARAMS = {"FENCE_ENABLE": 0, "FS_THR_ENABLE": 0, "BATT_MONITOR": 0, "SE
                    "SR1_EXTRA1": 0, "SR1_POSITION": 0}
 
 
+# The airframe flown: deploy.quad's body with twice the training vehicle's thrust to weight. The
+# training vehicle (2: hover at 0.5) turns with no torque limit; on a motor-level body with 2 the
+# policy's full-rate demands pin a motor at MOT_SPIN_MIN, ArduCopter trades collective for
+# attitude and the UAV sinks to the floor (docs/deploy.md, "ArduPilot": the gap at 2 and at 4).
+# The bridge scales the policy's thrust by MOT_THST_HOVER / 0.5, so forces are the training ones.
+DEFAULT_THRUST_TO_WEIGHT = 4.0
+
+
+def airframe(thrust_to_weight: float) -> QuadParams:
+    """deploy.quad's body with this maximum thrust over weight (its hover throttle is the inverse)."""
+    return QuadParams(hover_thrust=1.0 / thrust_to_weight)
+
+
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
         workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
         extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
-        tilt_guard: bool = True, uav_setpoint: str = "rates") -> dict[str, Any]:
+        tilt_guard: bool = True) -> dict[str, Any]:
+    quad = quad or airframe(DEFAULT_THRUST_TO_WEIGHT)
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -54,9 +68,10 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     world = subprocess.Popen([sys.executable, "-m", "deploy.mine_json", "--layout", layout, "--seed", str(seed),
                               "--episodes", str(episodes), "--port", str(json_port),
                               "--autopilot", f"udpin:127.0.0.1:{p_world}", "--sensors", f"udpout:127.0.0.1:{p_sensors}",
-                              "--json", str(world_json), "--trace", str(work / "trace.jsonl")], cwd=ROOT, stdout=open(work / "world.log", "w"),
+                              "--json", str(world_json), "--trace", str(work / "trace.jsonl"),
+                              "--hover-thrust", str(quad.hover_thrust)], cwd=ROOT, stdout=open(work / "world.log", "w"),
                              stderr=subprocess.STDOUT, preexec_fn=ardupilot._die_with_parent)
-    params = {**(quad or QuadParams()).firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
+    params = {**quad.firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
     sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
                                     params=params, speedup=speedup, serials={1: f"udpclient:127.0.0.1:{p_world}"},
                                     instance=instance)
@@ -65,8 +80,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     sitl.start()
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
                           uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
-                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0,
-                          uav_setpoint=uav_setpoint)
+                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0)
     try:
         summary = bridge.run()
     finally:
@@ -79,7 +93,8 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         sitl.stop()
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
-                           "tilt_guard": tilt_guard, "uav_setpoint": uav_setpoint,
+                           "tilt_guard": tilt_guard,
+                           "thrust_to_weight": 1.0 / quad.hover_thrust,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
     try:
         out["world"] = json.loads(world_json.read_text())
@@ -101,9 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the result here")
     ap.add_argument("--no-tilt-guard", action="store_true",
                     help="do not keep the training vehicle's tilt limit in the bridge (deploy/envelope.py)")
-    ap.add_argument("--uav-setpoint", choices=("rates", "attitude"), default="rates",
-                    help="send the policy's body rates (default), or the training vehicle's attitude under them "
-                         "as the target with rates as feed-forward (deploy/reference.py)")
+    ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
+                    help="the airframe's maximum thrust over its weight (default: %(default)s; the training vehicle "
+                         "has 2, with no limit on its attitude authority); MOT_THST_HOVER is set to match")
     args = ap.parse_args(argv)
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
@@ -111,8 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if not 1.2 <= args.thrust_to_weight <= 10:
+        print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
+        return 2
     out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
-              tilt_guard=not args.no_tilt_guard, uav_setpoint=args.uav_setpoint)
+              tilt_guard=not args.no_tilt_guard, quad=airframe(args.thrust_to_weight))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     b, w = out["bridge"], out["world"] or {}

@@ -396,12 +396,18 @@ def main(argv: list[str] | None = None) -> int:
     ap_.add_argument("--json", default=None, help="write the summary here at exit")
     ap_.add_argument("--quiet", action="store_true")
     ap_.add_argument("--trace", default=None, help="write the UAV's state per tick (JSON lines) here")
+    ap_.add_argument("--hover-thrust", type=float, default=QuadParams.hover_thrust,
+                     help="the body's hover thrust fraction: its maximum thrust is m g / this (default: %(default)s, "
+                          "the training vehicle's); set MOT_THST_HOVER to the same")
     args = ap_.parse_args(argv)
     try:
         if args.episodes is not None and args.episodes < 1:
             raise ValueError("--episodes must be >= 1")
+        if not 0.05 <= args.hover_thrust <= 0.9:
+            raise ValueError(f"--hover-thrust must be in 0.05..0.9, got {args.hover_thrust}")
         world = MineJSONWorld(env_from_arguments(args), args.seed, args.autopilot, args.sensors, args.episodes, args.stage,
-                              args.ugv, args.port, quiet=args.quiet, trace=args.trace)
+                              args.ugv, args.port, quad=QuadParams(hover_thrust=args.hover_thrust), quiet=args.quiet,
+                              trace=args.trace)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

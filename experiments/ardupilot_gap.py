@@ -63,25 +63,28 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 
 
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
-                  params: dict[str, float] | None = None, uav_setpoint: str = "rates") -> dict:
-    from deploy.fly_ardupilot import fly
-    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params, uav_setpoint=uav_setpoint)
+                  params: dict[str, float] | None = None, thrust_to_weight: float = 4.0) -> dict:
+    from deploy.fly_ardupilot import airframe, fly
+    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params,
+            quad=airframe(thrust_to_weight))
     w = o["world"] or {}
     return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
-            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {}, "uav_setpoint": uav_setpoint,
+            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {}, "thrust_to_weight": thrust_to_weight,
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
 VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
-                  "ardupilot-attitude": "ArduCopter, attitude targets (deploy/reference.py)"}
+                  "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's)"}
 
 
-def variant_key(firmware_params: list[str], uav_setpoint: str) -> str:
-    """Where an ArduCopter run's result goes: the plain run, or a variant (its own table column)."""
+def variant_key(firmware_params: list[str], thrust_to_weight: float) -> str:
+    """Where an ArduCopter run's result goes: the default airframe and firmware ("ardupilot"), or a
+    variant of either (its own table column)."""
+    from deploy.fly_ardupilot import DEFAULT_THRUST_TO_WEIGHT
     key = "ardupilot"
-    if uav_setpoint != "rates":
-        key += f"-{uav_setpoint}"
+    if thrust_to_weight != DEFAULT_THRUST_TO_WEIGHT:
+        key += f"-tw{thrust_to_weight:g}"
     if firmware_params:
         key += "-tuned"
     return key
@@ -89,7 +92,8 @@ def variant_key(firmware_params: list[str], uav_setpoint: str) -> str:
 
 def table(data: dict) -> str:
     extra = sorted({k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")})
-    head = "| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL | gap (eval - ArduCopter) |"
+    head = ("| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL (T/W 4 airframe) | "
+            "gap (eval - ArduCopter) |")
     for k in extra:
         head += f" {VARIANT_LABELS.get(k, k)} | gap |"
     rows = [head, "|---|---|---|---|---|---|---|" + "---|---|" * len(extra)]
@@ -143,9 +147,9 @@ def main() -> int:
     ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
     ap.add_argument("--firmware-param", action="append", default=[], metavar="NAME=VALUE",
                     help="an ArduCopter parameter for the ardupilot runner (repeatable); results go under 'ardupilot-tuned'")
-    ap.add_argument("--uav-setpoint", choices=("rates", "attitude"), default="rates",
-                    help="what the bridge sends ArduCopter (deploy.fly_ardupilot --uav-setpoint); "
-                         "results of 'attitude' go under 'ardupilot-attitude'")
+    ap.add_argument("--thrust-to-weight", type=float, default=4.0,
+                    help="the airframe (deploy.fly_ardupilot --thrust-to-weight; default: %(default)s, its default); "
+                         "results of another go under 'ardupilot-twN'")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
     ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
                     help="only print the rate-step table of these python -m deploy.rate_step --json files")
@@ -174,9 +178,9 @@ def main() -> int:
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
                     r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
-                                      args.uav_setpoint)
+                                      args.thrust_to_weight)
                 r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
-                entry[variant_key(args.firmware_param, args.uav_setpoint) if runner == "ardupilot" else runner] = r
+                entry[variant_key(args.firmware_param, args.thrust_to_weight) if runner == "ardupilot" else runner] = r
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 out.parent.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps(data, indent=2))

@@ -540,6 +540,42 @@ def test_ardupilot_holds_level_at_hover_thrust_until_the_start(bridge) -> None:
     assert b.uav_sent.tolist() == [0.0] * 4 and b.uav_sent.dtype == np.float32
 
 
+def test_ardupilot_on_the_stand_targets_level_at_its_heading_and_scales_thrust_to_its_hover(bridge) -> None:
+    # a zero-rate command would leave ArduCopter's attitude target wherever BRAKE left it while the
+    # stand holds the vehicle level: the error winds up its integrators until the motors saturate
+    b = bridge
+    feed(b, "uav", heartbeat(M.MAV_AUTOPILOT_ARDUPILOTMEGA, mode=0))
+    b.sides["uav"].sending = True
+    b.thrust_scale = 0.5          # MOT_THST_HOVER 0.25 read in the preflight
+    b.sides["uav"].frame_offset = (1.0, 2.0, 0.0, math.radians(50))   # the firmware's frame: turned 50 deg
+    b.policies["uav"] = Scripted([np.array([0.0, 0.0, 0.0, 1.0], np.float32)])
+    feed(b, "uav", encode_episode(EpisodeReady(0), 0))
+    yawed_tilted = (math.cos(math.radians(15)) * math.cos(math.radians(5)), math.sin(math.radians(5)), 0.0,
+                    math.sin(math.radians(15)) * math.cos(math.radians(5)))   # about 30 deg yaw, 10 deg roll (local)
+    tick(b, "uav", 100, q=yawed_tilted)
+    feed(b, "uav", encode_episode(EpisodeStart(0), 0))
+    tick(b, "uav", 200, q=yawed_tilted)
+    stand, flying = sent(b, "uav", "SET_ATTITUDE_TARGET")
+    assert stand.type_mask == 0 and flying.type_mask == 128
+    w, x, y, z = stand.q
+    assert abs(x) < 1e-6 and abs(y) < 1e-6                     # level
+    local_yaw = math.degrees(2 * math.atan2(z, w))
+    want = math.degrees(math.atan2(2 * (yawed_tilted[0] * yawed_tilted[3] + yawed_tilted[1] * yawed_tilted[2]),
+                                   1 - 2 * (yawed_tilted[2] ** 2 + yawed_tilted[3] ** 2)))
+    assert local_yaw == pytest.approx(want, abs=1e-3)           # the heading it stands at, in its own frame
+    assert stand.thrust == pytest.approx(0.5 * b.scales.hover_thrust)   # its hover, not the policy's
+    assert flying.thrust == pytest.approx(0.5 * 1.0)            # full policy thrust (1.0) scaled alike
+
+
+def test_before_its_heartbeat_a_vehicle_gets_the_contracts_rates_not_an_attitude(bridge) -> None:
+    b = bridge
+    b.sides["uav"].sending = True
+    feed(b, "uav", encode_episode(EpisodeReady(0), 0))
+    tick(b, "uav", 100)
+    (m,) = sent(b, "uav", "SET_ATTITUDE_TARGET")
+    assert b.sides["uav"].profile is None and m.type_mask == 128   # a PX4 vehicle refuses any other mask
+
+
 TILTED = (math.cos(math.radians(13)), math.sin(math.radians(13)), 0.0, 0.0)  # rolled 26 deg right
 
 
@@ -821,7 +857,8 @@ def test_ardupilot_parameters_read_set_then_mode_then_arm(bridge, clock) -> None
     b._preflight(uav)
     reads = sent(b, "uav", "PARAM_REQUEST_READ")
     assert [(m.param_id, m.param_index, m.target_system, m.target_component) for m in reads] == [
-        ("GUID_OPTIONS", -1, UAV_SYSTEM_ID, AUTOPILOT_COMPONENT), ("ATC_ANGLE_BOOST", -1, UAV_SYSTEM_ID, 1)]
+        ("GUID_OPTIONS", -1, UAV_SYSTEM_ID, AUTOPILOT_COMPONENT), ("ATC_ANGLE_BOOST", -1, UAV_SYSTEM_ID, 1),
+        ("MOT_THST_HOVER", -1, UAV_SYSTEM_ID, 1)]
     assert uav.param_attempts == 1 and uav.param_asked == clock.t
     clear(b)
     clock.t += 0.49
@@ -829,24 +866,27 @@ def test_ardupilot_parameters_read_set_then_mode_then_arm(bridge, clock) -> None
     assert sent(b, "uav", "PARAM_REQUEST_READ") == []  # retried every 0.5 s
     feed(b, "uav", param_value("GUID_OPTIONS", 3.0))
     feed(b, "uav", param_value("ATC_ANGLE_BOOST", 1.0))
-    assert uav.params == {"GUID_OPTIONS": 3.0, "ATC_ANGLE_BOOST": 1.0}
+    feed(b, "uav", param_value("MOT_THST_HOVER", 0.25))
+    assert uav.params == {"GUID_OPTIONS": 3.0, "ATC_ANGLE_BOOST": 1.0, "MOT_THST_HOVER": 0.25}
     clock.t += 0.01
     b._preflight(uav)
     sets = sent(b, "uav", "PARAM_SET")
     assert [(m.param_id, m.param_value, m.param_type, m.target_system, m.target_component) for m in sets] == [
         ("GUID_OPTIONS", 11.0, M.MAV_PARAM_TYPE_INT32, UAV_SYSTEM_ID, 1),  # bit 3 added, bits 0-1 kept
-        ("ATC_ANGLE_BOOST", 0.0, M.MAV_PARAM_TYPE_INT32, UAV_SYSTEM_ID, 1)]
-    assert not uav.params_ok and uav.param_attempts == 2
+        ("ATC_ANGLE_BOOST", 0.0, M.MAV_PARAM_TYPE_INT32, UAV_SYSTEM_ID, 1)]  # the hover throttle is only read
+    assert not uav.params_ok and uav.param_attempts == 2 and b.thrust_scale == 1.0
     feed(b, "uav", param_value("GUID_OPTIONS", 11.0))
     feed(b, "uav", param_value("ATC_ANGLE_BOOST", 0.0))
     clock.t += 0.5
     clear(b)
     b._preflight(uav)
     assert uav.params_ok and sent(b, "uav", "PARAM_SET") == [] and sent(b, "uav", "PARAM_REQUEST_READ") == []
-    assert b.logs[-1] == "[bridge] uav: GUID_OPTIONS=11, ATC_ANGLE_BOOST=0"
+    done = ("[bridge] uav: GUID_OPTIONS=11, ATC_ANGLE_BOOST=0, MOT_THST_HOVER=0.25 "
+            "(thrust x0.5: the policy hovers at 0.5)")
+    assert b.logs[-1] == done and b.thrust_scale == 0.5
     clock.t += 0.5
     b._preflight(uav)
-    assert b.logs[-1] == "[bridge] uav: GUID_OPTIONS=11, ATC_ANGLE_BOOST=0" and len(b.logs) == 2
+    assert b.logs[-1] == done and len(b.logs) == 2
     clear(b)
     b._sequence(uav)
     assert commands(b, "uav") == []  # the stream requests were commands too: 0.5 s between requests
@@ -884,6 +924,7 @@ def test_ardupilot_refuses_when_a_parameter_is_never_answered(bridge, clock) -> 
     uav = b.sides["uav"]
     ardu(b, clock)
     feed(b, "uav", param_value("ATC_ANGLE_BOOST", 0.0))
+    feed(b, "uav", param_value("MOT_THST_HOVER", 0.5))
     for _ in range(br.PARAM_ATTEMPTS):
         b._preflight(uav)
         clock.t += br.RETRY_S
@@ -894,6 +935,33 @@ def test_ardupilot_refuses_when_a_parameter_is_never_answered(bridge, clock) -> 
     assert str(e.value) == (
         "uav (ArduCopter): GUID_OPTIONS never reported and could not be set to 8 (no PARAM_VALUE answered within "
         f"4 s). {g.why}. Refusing to fly: set it on the vehicle (e.g. MAVProxy: param set GUID_OPTIONS 8)")
+
+
+@pytest.mark.parametrize("hover", [0.02, 0.95])
+def test_ardupilot_refuses_a_hover_throttle_it_cannot_scale_to_and_never_sets_it(bridge, clock, hover) -> None:
+    b = bridge
+    uav = b.sides["uav"]
+    ardu(b, clock)
+    for name, v in (("GUID_OPTIONS", 8.0), ("ATC_ANGLE_BOOST", 0.0), ("MOT_THST_HOVER", hover)):
+        feed(b, "uav", param_value(name, v))
+    with pytest.raises(VehicleRefused, match=f"MOT_THST_HOVER is {hover:g}, outside what the bridge can fly with"):
+        b._preflight(uav)
+    assert sent(b, "uav", "PARAM_SET") == [] and b.thrust_scale == 1.0
+
+
+def test_ardupilot_refuses_when_the_hover_throttle_is_never_answered(bridge, clock) -> None:
+    b = bridge
+    uav = b.sides["uav"]
+    ardu(b, clock)
+    feed(b, "uav", param_value("GUID_OPTIONS", 8.0))
+    feed(b, "uav", param_value("ATC_ANGLE_BOOST", 0.0))
+    for _ in range(br.PARAM_ATTEMPTS):
+        b._preflight(uav)
+        clock.t += br.RETRY_S
+    with pytest.raises(VehicleRefused) as e:
+        b._preflight(uav)
+    assert str(e.value).startswith("uav (ArduCopter): MOT_THST_HOVER never reported (no PARAM_VALUE answered within 4 s)")
+    assert str(e.value).endswith("Refusing to fly: check it on the vehicle (e.g. MAVProxy: param show MOT_THST_HOVER)")
 
 
 def test_ardupilot_refuses_when_a_parameter_keeps_its_value(bridge, clock) -> None:

@@ -34,7 +34,7 @@ class FakeArduCopter:
         self.sock.settimeout(0.02)
         self.peer = ("127.0.0.1", port)
         self.w, self.r = FrameWriter(UAV_SYSTEM_ID, AUTOPILOT_COMPONENT), FrameReader()
-        self.params = {"GUID_OPTIONS": 1.0, "ATC_ANGLE_BOOST": 1.0, "GUID_TIMEOUT": 3.0}
+        self.params = {"GUID_OPTIONS": 1.0, "ATC_ANGLE_BOOST": 1.0, "GUID_TIMEOUT": 3.0, "MOT_THST_HOVER": 0.3}
         self.read_only, self.error_on_read_only, self.autopilot = read_only, error_on_read_only, autopilot
         self.mode, self.armed, self.streams = 0, False, set()
         self.log: list[str] = []
@@ -152,6 +152,7 @@ def test_bridge_sets_parameters_then_guided_nogps_then_arms(exported_policy) -> 
     assert max(i for i, t in enumerate(log) if t == "PARAM_SET") < mode < arm
     side = bridge.sides["uav"]
     assert side.profile is ap.ARDUCOPTER and side.params_ok
+    assert bridge.thrust_scale == pytest.approx(0.3 / 0.5)  # its hover throttle over the policy's
     assert any("ArduCopter" in s and "GUIDED_NOGPS" in s for s in logs)
 
 
