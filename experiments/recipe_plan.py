@@ -43,6 +43,11 @@ VARIANTS: tuple[Variant, ...] = (
             {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [2, 6]}}, tuple(range(5))),
     Variant("yaw-rocks", "recipe + start headings redrawn (+-30 deg)",
             {"env.ranges.start_yaw_deg": 30.0}, tuple(range(5))),
+    # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
+    # lag, 0-2 steps of latency; minesar.sim.vehicle_noise), what dr-full-v2 trained with beside its
+    # random mines; flown through ArduCopter SITL by experiments.ardupilot_gap once shipped
+    Variant("vehicle-dr", "recipe + vehicle randomised (lidar noise, mass, rate lag, latency)",
+            {"env.randomize_vehicle": True}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")

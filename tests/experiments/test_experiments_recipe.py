@@ -64,6 +64,7 @@ def test_tables_count_seeds_that_meet_both_goals_and_keep_loaded_runs_out_of_the
 def test_the_models_table_names_the_ranges_a_run_set():
     from experiments.ship_model import randomization_short
     assert randomization_short({"ranges": {"rocks": [4, 8]}}).endswith("redrawn; rocks 4-8)")
+    assert randomization_short({"randomize_vehicle": True}).endswith("redrawn; vehicle randomised)")
 
 
 def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_path):
