@@ -5,7 +5,8 @@
 
 The JSONs are `experiments.recipe_seeds`' (one per variant and seed). A run whose median
 1-minute load average while it trained was above the machine's cores shared its CPU with
-other work: its wall-clock figures are marked "(loaded)" and left out of the time medians.
+other work, as did one marked ``machine.shared`` (with ``machine.shared_why``): its wall-clock
+figures are marked "(loaded)" and left out of the time medians.
 """
 from __future__ import annotations
 
@@ -27,8 +28,10 @@ def load(folder: Path = RESULTS) -> list[dict[str, Any]]:
 
 
 def loaded(r: dict[str, Any]) -> bool:
+    """Shared its CPU while it trained: by the load it sampled, or marked so by hand (``machine.shared``:
+    other work ran beside it, at a priority the load average does not show as contention)."""
     m = r.get("machine") or {}
-    return float(m.get("load_median", 0.0)) > float(m.get("cores", 2) or 2) + 0.5
+    return bool(m.get("shared")) or float(m.get("load_median", 0.0)) > float(m.get("cores", 2) or 2) + 0.5
 
 
 def solved(r: dict[str, Any]) -> bool:

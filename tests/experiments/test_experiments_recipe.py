@@ -59,6 +59,10 @@ def test_tables_count_seeds_that_meet_both_goals_and_keep_loaded_runs_out_of_the
     text = recipe_table.render(got)
     assert "| 1 | 1.15 M | 8.3 min | 0.90 M | 3.00 M | 99.0% | 80.0% | no |" in text
     assert "(loaded)" in text and "| PPO2-ICM, MineSAR recipe | 3 | 2 of 3 |" in text
+    shared = result(3, 1.0, 0.9, 60.0)
+    shared["machine"]["shared"] = True   # a low load average, but other work beside it
+    (tmp_path / "recipe-s3.json").write_text(json.dumps(shared))
+    assert recipe_table.variant_summary(recipe_table.load(tmp_path), "recipe")["median_min_to_95"] == 400.0 / 60
 
 
 def test_the_models_table_names_the_ranges_a_run_set():
