@@ -145,12 +145,13 @@ def step_metrics(t: np.ndarray, r: np.ndarray, step: float) -> dict[str, float]:
 
 
 def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: float = 1.0, log=print,
-            extra_params: dict[str, float] | None = None) -> dict[str, Any]:
+            extra_params: dict[str, float] | None = None, thrust_to_weight: float = 2.0) -> dict[str, Any]:
+    """``thrust_to_weight``: of deploy.quad's body (json physics; 2 is the training vehicle's)."""
     from minesar.sim.uav import UAVParams
     work = Path(tempfile.mkdtemp(prefix="minesar-ratestep-"))
     (port,) = free_udp_ports(1)
     instance = ardupilot.free_instance()
-    qp = QuadParams()
+    qp = QuadParams(hover_thrust=1.0 / thrust_to_weight)
     server = FreeFlightJSON(9002 + 10 * instance, qp) if physics == "json" else None
     params = {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0, "FS_THR_ENABLE": 0, "FENCE_ENABLE": 0}
     if physics == "json":
@@ -209,6 +210,7 @@ def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: f
     keys = results[0].keys() if results else []
     mean = {k: float(np.nanmean([r[k] for r in results])) for k in keys if k != "sign"}
     return {"physics": physics, "step_rad_s": rate, "params": extra_params or {}, "steps": results, "mean": mean,
+            "thrust_to_weight": thrust_to_weight if physics == "json" else None,
             "uav_py": {"model": "first-order lag", "rate_tau_s": tau, "delay_10pct_s": -tau * math.log(0.9),
                        "t63_s": tau, "rise_10_90_s": tau * math.log(9.0), "overshoot": 0.0},
             "workdir": str(work)}
@@ -221,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1.0, help="roll-rate step (rad/s)")
     ap.add_argument("--steps", type=int, default=3, help="step pairs (+rate, -rate)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--thrust-to-weight", type=float, default=2.0,
+                    help="json physics: the body's maximum thrust over weight (default: %(default)s, the training "
+                         "vehicle's; deploy.fly_ardupilot flies 4)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="an ArduCopter parameter for the measurement (repeatable)")
     args = ap.parse_args(argv)
@@ -232,7 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
         return 2
-    out = measure(args.physics, args.rate, args.steps, extra_params=extra)
+    if not 1.2 <= args.thrust_to_weight <= 10:
+        print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
+        return 2
+    out = measure(args.physics, args.rate, args.steps, extra_params=extra, thrust_to_weight=args.thrust_to_weight)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     m, u = out["mean"], out["uav_py"]
