@@ -60,6 +60,7 @@ BRIDGE_SYSTEM = BRIDGE_SYSTEM_ID
 _UGV_WAIT_S = 0.05
 RETRY_S = 0.5
 PARAM_ATTEMPTS = 8  # x RETRY_S: how long the bridge tries to read/set a required parameter
+STAND_TARGETS = ("attitude", "rates")
 
 
 def _to_mine(item: Any, off: tuple[float, float, float, float]) -> Any:
@@ -139,7 +140,7 @@ class FlightBridge:
                  episodes: int | None = None, tlog: str | Path | None = None, stale_s: float = 0.5,
                  lost_s: float = 3.0, connect_timeout_s: float = 30.0, log: Callable[[str], None] = print,
                  uav_sensors: str | None = None, tilt_guard: bool | None = None,
-                 reboot_stuck_s: float | None = None) -> None:
+                 reboot_stuck_s: float | None = None, stand_target: str = "attitude") -> None:
         self.manifest = load_manifest(policy_dir)
         d = Path(policy_dir)
         agents = self.manifest["agents"]
@@ -169,6 +170,10 @@ class FlightBridge:
         # thrust to spare than the training vehicle hovers at a lower throttle, and the policy's
         # thrust is scaled so that its hover is the vehicle's
         self.thrust_scale = 1.0
+        # ArduPilot before the start: "attitude" (level at the measured heading) or "rates" (zero rates)
+        if stand_target not in STAND_TARGETS:
+            raise ValueError(f"stand_target must be one of {STAND_TARGETS}, got {stand_target!r}")
+        self.stand_target = stand_target
         self.sensor_reader = FrameReader(signing_key)
         self.episodes_wanted = episodes
         self.stale_s, self.lost_s, self.connect_timeout_s = stale_s, lost_s, connect_timeout_s
@@ -232,7 +237,7 @@ class FlightBridge:
         if self.thrust_scale != 1.0:
             cmd = RateThrustCommand(cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, min(1.0, cmd.thrust * self.thrust_scale))
         a = self.uav_obs.attitude
-        if level_hold and a is not None:
+        if level_hold and a is not None and self.stand_target == "attitude":
             yaw = math.atan2(2.0 * (a.w * a.z + a.x * a.y), 1.0 - 2.0 * (a.y * a.y + a.z * a.z))
             level = _to_local_q((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), side.frame_offset)
             frame = self.uav_encoder.encode_attitude(level, cmd, tick & 0xFFFFFFFF)

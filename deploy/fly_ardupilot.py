@@ -49,7 +49,7 @@ def airframe(thrust_to_weight: float) -> QuadParams:
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
         workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
         extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
-        tilt_guard: bool = True) -> dict[str, Any]:
+        tilt_guard: bool = True, stand_target: str = "attitude") -> dict[str, Any]:
     quad = quad or airframe(DEFAULT_THRUST_TO_WEIGHT)
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
@@ -80,7 +80,8 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     sitl.start()
     bridge = FlightBridge(policy, f"udpin:127.0.0.1:{p_fc}", None, episodes=episodes, log=log,
                           uav_sensors=f"udpin:127.0.0.1:{p_sensors}", connect_timeout_s=connect_timeout_s,
-                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0)
+                          stale_s=2.0, lost_s=30.0, tilt_guard=tilt_guard, reboot_stuck_s=20.0,
+                          stand_target=stand_target)
     try:
         summary = bridge.run()
     finally:
@@ -94,7 +95,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
                            "tilt_guard": tilt_guard,
-                           "thrust_to_weight": 1.0 / quad.hover_thrust,
+                           "thrust_to_weight": 1.0 / quad.hover_thrust, "stand_target": stand_target,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
     try:
         out["world"] = json.loads(world_json.read_text())
