@@ -63,7 +63,10 @@ seed: 0
 env:
   layout: original
   randomize: obstacles
-  ranges: {}
+  ranges:
+    rocks:
+    - 4
+    - 8
   randomize_vehicle: false
   vehicle_ranges: {}
 evaluation:
@@ -76,7 +79,10 @@ provenance:
   env:
     layout: original
     randomize: obstacles
-    ranges: {}
+    ranges:
+      rocks:
+      - 4
+      - 8
     randomize_vehicle: false
     vehicle_ranges: {}
     randomize_layout: false
@@ -87,8 +93,8 @@ provenance:
       - 2
       - 6
       rocks:
-      - 2
-      - 6
+      - 4
+      - 8
       victim_distance_jitter: 1.5
       uav_start_box:
       - - 2.0
@@ -102,6 +108,7 @@ provenance:
         - 3.0
       - - -2.0
         - 2.0
+      start_yaw_deg: 0.0
     vehicle_randomization: null
   stage:
     single_stage: false
@@ -117,13 +124,13 @@ provenance:
   stop_at_steps: 0
   max_policy_lag: 2
   argv:
-  - /tmp/sweep-tree/learner/__main__.py
+  - /tmp/rockwt/learner/__main__.py
   - --config
-  - /tmp/sweep-tree/runs/recipe-s0.config.yaml
+  - /tmp/rockwt/runs/more-rocks-s0.config.yaml
   - --run-id
-  - recipe-s0
+  - more-rocks-s0
   - --listen
-  - tcp/127.0.0.1:40961
+  - tcp/127.0.0.1:34769
   - --seed
   - '0'
   versions:
@@ -134,4 +141,4 @@ provenance:
     numpy: 2.4.6
     pymavlink: 2.4.50
     python: 3.11.7
-    git_commit: 83304ee927c4241a2177b9d668e9adb19bf5c030
+    git_commit: 74dfb6bacdce68caf9684c64bba28a1b6e1ecaa1
