@@ -44,10 +44,12 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("yaw-rocks", "recipe + start headings redrawn (+-30 deg)",
             {"env.ranges.start_yaw_deg": 30.0}, tuple(range(5))),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
-    # lag, 0-2 steps of latency; minesar.sim.vehicle_noise), what dr-full-v2 trained with beside its
-    # random mines; flown through ArduCopter SITL by experiments.ardupilot_gap once shipped
-    Variant("vehicle-dr", "recipe + vehicle randomised (lidar noise, mass, rate lag, latency)",
-            {"env.randomize_vehicle": True}, tuple(range(5))),
+    # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
+    # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
+    # lags down to its 18 ms (deploy.rate_step, T/W 4); flown by experiments.ardupilot_gap once shipped
+    Variant("vehicle-dr", "recipe + vehicle randomised (lidar noise, mass, rate lag and dead time, latency)",
+            {"env.randomize_vehicle": True,
+             "env.vehicle_ranges": {"rate_delay_s": [0.0, 0.08], "rate_tau_s": [0.015, 0.10]}}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")

@@ -11,6 +11,11 @@ Three additions, each a parameter, make the vehicle realistic and learnable:
   ArduPilot ANGLE_MAX); rates that would exceed it are cancelled;
 - ``drag``: linear drag, so velocity settles in about 1/drag seconds and is mostly
   determined by attitude, which the policy observes (the paper lists no velocity).
+A fourth is off by default:
+- ``rate_delay_s``: the autopilot's dead time within a control step. For its first
+  ``rate_delay_s`` seconds the previous command is still flown, then the new one (ArduCopter's
+  inner loop answers a rate step after ~64 ms, then lags ~18 ms: docs/deploy.md, "ArduPilot").
+  Whole steps of delay are the env's ``latency`` (minesar.sim.vehicle_noise).
 The state is plain floats: this runs 4 substeps per env step and numpy's per-call
 overhead on 3-vectors would dominate.
 """
@@ -30,6 +35,7 @@ class UAVParams:
     max_tilt_deg: float = 25.0    # degrees from level
     drag: float = 1.0             # 1/s, linear drag on all axes
     substeps: int = 4             # integration substeps per control step
+    rate_delay_s: float = 0.0     # s, dead time within a control step (< the step); 0 = none
     radius: float = 0.3           # m, planar body radius for collisions
     half_height: float = 0.1      # m, vertical half-extent for floor/ceiling/rock contact
 
@@ -37,13 +43,14 @@ class UAVParams:
 class UAVState:
     """Position (x, y, z-down), velocity, attitude quaternion body->world (w, x, y, z), body rates."""
 
-    __slots__ = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r")
+    __slots__ = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r", "flown")
 
     def __init__(self, x: float, y: float, altitude: float, yaw: float = 0.0) -> None:
         self.x, self.y, self.z = x, y, -altitude
         self.vx = self.vy = self.vz = 0.0
         self.qw, self.qx, self.qy, self.qz = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
         self.p = self.q = self.r = 0.0
+        self.flown: RateThrustCommand | None = None  # the command being flown (rate_delay_s)
 
     @property
     def altitude(self) -> float:
@@ -74,7 +81,21 @@ class UAVDynamics:
     def step(self, s: UAVState, cmd: RateThrustCommand, dt: float) -> None:
         """Advance ``s`` by ``dt`` seconds under ``cmd`` (rates rad/s, thrust 0..1)."""
         P = self.params
-        n = P.substeps
+        d = P.rate_delay_s
+        if d > 0.0:
+            if not d < dt:
+                raise ValueError(f"UAVParams.rate_delay_s must be below the control step ({dt} s), got {d}: "
+                                 "whole steps of delay are the env's latency")
+            prev = s.flown if s.flown is not None else cmd
+            s.flown = cmd
+            n1 = max(1, min(P.substeps - 2, round(P.substeps * d / dt)))
+            self._integrate(s, prev, d, n1)
+            self._integrate(s, cmd, dt - d, max(2, P.substeps - n1))
+        else:
+            self._integrate(s, cmd, dt, P.substeps)
+
+    def _integrate(self, s: UAVState, cmd: RateThrustCommand, dt: float, n: int) -> None:
+        P = self.params
         h = dt / n
         k = min(1.0, h / P.rate_tau) if P.rate_tau > 0 else 1.0
         acc_t = cmd.thrust * self.max_thrust / P.mass

@@ -27,6 +27,9 @@ class VehicleRandomization:
     mass_jitter: float = 0.15        # true mass = nominal x U(1 - j, 1 + j)
     rate_tau_s: tuple[float, float] = (0.03, 0.10)   # rate-loop time constant drawn in this range (s)
     latency_steps: int = 2           # commands act 0..this many control steps late (uniform)
+    # the autopilot's dead time within a step (s), drawn in this range; None = none (the range
+    # was added after runs whose records lack it: drawn only when set, so their draws stay)
+    rate_delay_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for f in ("lidar_noise_m", "lidar_dropout", "mass_jitter"):
@@ -41,6 +44,16 @@ class VehicleRandomization:
         object.__setattr__(self, "rate_tau_s", (lo, hi))
         if isinstance(self.latency_steps, bool) or not isinstance(self.latency_steps, int) or self.latency_steps < 0:
             raise ValueError(f"VehicleRandomization.latency_steps: must be an int >= 0, got {self.latency_steps!r}")
+        if self.rate_delay_s is not None:
+            try:
+                dlo, dhi = (float(x) for x in self.rate_delay_s)
+            except (TypeError, ValueError):
+                raise ValueError(f"VehicleRandomization.rate_delay_s: want [low, high], got {self.rate_delay_s!r}") \
+                    from None
+            if not (0.0 <= dlo <= dhi < 0.1):
+                raise ValueError("VehicleRandomization.rate_delay_s: want 0 <= low <= high < 0.1 s (a control step; "
+                                 f"longer is latency_steps), got {self.rate_delay_s!r}")
+            object.__setattr__(self, "rate_delay_s", (dlo, dhi))
 
     @classmethod
     def none(cls) -> "VehicleRandomization":
@@ -56,11 +69,15 @@ class VehicleRandomization:
             lidar_noise_m=self.lidar_noise_m * k, lidar_dropout=min(self.lidar_dropout * k, 0.95),
             mass_jitter=min(self.mass_jitter * k, 0.9),
             rate_tau_s=(max(0.0, nominal_tau - (nominal_tau - lo) * k), nominal_tau + (hi - nominal_tau) * k),
-            latency_steps=int(round(self.latency_steps * k)))
+            latency_steps=int(round(self.latency_steps * k)), rate_delay_s=self.rate_delay_s)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["rate_tau_s"] = list(self.rate_tau_s)
+        if self.rate_delay_s is None:
+            del d["rate_delay_s"]       # the records of runs before it stay as they were
+        else:
+            d["rate_delay_s"] = list(self.rate_delay_s)
         return d
 
     @classmethod
@@ -69,7 +86,8 @@ class VehicleRandomization:
         extra = set(d) - known
         if extra:
             raise ValueError(f"VehicleRandomization: unknown fields {sorted(extra)}")
-        return cls(**{k: (tuple(v) if k == "rate_tau_s" else v) for k, v in d.items()})
+        return cls(**{k: (tuple(v) if k in ("rate_tau_s", "rate_delay_s") and v is not None else v)
+                      for k, v in d.items()})
 
     def draw(self, rng: np.random.Generator) -> "EpisodeVehicle":
         lo, hi = self.rate_tau_s
@@ -78,7 +96,9 @@ class VehicleRandomization:
             dropout=float(rng.uniform(0.0, self.lidar_dropout)) if self.lidar_dropout else 0.0,
             mass_factor=float(rng.uniform(1 - self.mass_jitter, 1 + self.mass_jitter)) if self.mass_jitter else 1.0,
             rate_tau=float(rng.uniform(lo, hi)) if hi > lo else lo,
-            latency=int(rng.integers(0, self.latency_steps + 1)) if self.latency_steps else 0)
+            latency=int(rng.integers(0, self.latency_steps + 1)) if self.latency_steps else 0,
+            # drawn last, and only when set, so the draws of earlier configs do not move
+            rate_delay=0.0 if self.rate_delay_s is None else float(rng.uniform(*self.rate_delay_s)))
 
 
 @dataclass(frozen=True)
@@ -90,6 +110,7 @@ class EpisodeVehicle:
     mass_factor: float
     rate_tau: float
     latency: int
+    rate_delay: float = 0.0   # s, dead time within a step
 
     def corrupt(self, ranges, max_range: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Normalised ranges (1 = nothing within ``max_range`` metres) as this vehicle's sensor

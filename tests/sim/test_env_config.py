@@ -44,7 +44,7 @@ def test_the_ranges_reach_the_generator_every_episode():
 
 def test_config_yaml_records_the_env_and_reads_back_equal(tmp_path):
     cfg = load_config("configs/recipe.yaml")
-    assert cfg.env.randomize == "obstacles" and cfg.env.ranges == {}
+    assert cfg.env.randomize == "obstacles" and cfg.env.ranges == {"rocks": [4, 8]}  # the recipe: 4-8 rocks
     cfg = dataclasses.replace(cfg, env=cfg.env.replace(ranges={"pillars": [3, 8], "rocks": [2, 8]}))
     save_config(cfg, tmp_path / "config.yaml", provenance={"env": cfg.env.provenance()})
     again = load_config(tmp_path / "config.yaml")

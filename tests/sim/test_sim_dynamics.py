@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from minesar.mavlink.commands import CommandScales, RateThrustCommand
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
@@ -87,3 +88,25 @@ def test_ugv_table_actions():
     for _ in range(int(2 * math.pi / 0.1 + 0.5)):
         ugv_step(s, 2, UGVParams(turn_rate=1.0), 0.1)
     assert math.hypot(s.x, s.y) < 0.1
+
+
+def test_dead_time_flies_the_previous_command_first():
+    # yaw: no tilt limit in the way; 1 rad/s from t = 0.1 s, with the firmware's dead time or none
+    def yaws(delay: float) -> list[float]:
+        s, dyn, out = UAVState(0.0, 0.0, 2.0), UAVDynamics(UAVParams(rate_delay_s=delay, rate_tau=0.02), SC), []
+        for i in range(5):
+            dyn.step(s, RateThrustCommand(0, 0, 1.0 if i else 0.0, SC.hover_thrust), 0.1)
+            out.append(s.yaw)
+        return out
+    plain, late = yaws(0.0), yaws(0.064)
+    assert late[0] == plain[0] == 0.0
+    # every step turns 64 ms less, once: the command of the step before flies first
+    assert late[1] == pytest.approx(plain[1] - 0.064 * 1.0, abs=0.01)
+    assert late[4] - late[1] == pytest.approx(plain[4] - plain[1], abs=0.01)
+    assert late[4] == pytest.approx(plain[4] - 0.064, abs=0.01)
+
+
+def test_dead_time_is_within_one_control_step():
+    dyn = UAVDynamics(UAVParams(rate_delay_s=0.1), SC)
+    with pytest.raises(ValueError, match="below the control step"):
+        dyn.step(UAVState(0.0, 0.0, 2.0), RateThrustCommand(0, 0, 0, SC.hover_thrust), 0.1)

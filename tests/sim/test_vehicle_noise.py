@@ -146,3 +146,19 @@ def test_falloff_script_writes_points_and_a_plot(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "experiments.dr_falloff", "--checkpoint", "models/mine-v1", "--factors", "wind"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "error:" in bad.stderr
+
+
+def test_dead_time_is_drawn_only_when_its_range_is_set():
+    # runs recorded before the range existed draw the same vehicles (it is drawn last, and only when set)
+    old, new = VehicleRandomization(), VehicleRandomization(rate_delay_s=(0.0, 0.08))
+    a, b = old.draw(np.random.default_rng(7)), new.draw(np.random.default_rng(7))
+    assert a.rate_delay == 0.0 and 0.0 <= b.rate_delay <= 0.08 and b.rate_delay > 0
+    assert (a.lidar_sigma, a.dropout, a.mass_factor, a.rate_tau, a.latency) == \
+        (b.lidar_sigma, b.dropout, b.mass_factor, b.rate_tau, b.latency)
+    assert "rate_delay_s" not in old.to_dict() and new.to_dict()["rate_delay_s"] == [0.0, 0.08]
+    assert VehicleRandomization.from_dict(new.to_dict()) == new
+    assert VehicleRandomization.from_dict(old.to_dict()) == old
+    with pytest.raises(ValueError, match="rate_delay_s"):
+        VehicleRandomization(rate_delay_s=(0.0, 0.15))
+    env, _ = env_where(new, lambda v: v.rate_delay > 0.04)
+    assert env.dyn.params.rate_delay_s == env.vehicle.rate_delay
