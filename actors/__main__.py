@@ -58,9 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
     ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
     ap.add_argument("--fleet-steps-per-version", type=int, default=FLEET_STEPS_PER_VERSION,
-                    help="env steps all actors of the run together collect on one policy version before they wait "
-                         "for the learner's next weights, so what they send stays fresh (about 1.5 x the learner's "
-                         "buffer_size; 0: no limit; default: %(default)s)")
+                    help="samples all actors of the run together collect on one policy version, of the agent the "
+                         "learner is short of, before they wait for the learner's next weights, so what they send "
+                         "stays fresh (about 1.5 x the learner's buffer_size; 0: no limit; default: %(default)s)")
     ap.add_argument("--fleet-actors", type=int, default=None,
                     help="actors in the whole run, over every machine, that share that budget "
                          "(default: --num-actors, i.e. this machine's only)")

@@ -4,7 +4,8 @@ Life cycle: open a session (this process was started with spawn), declare the li
 token ``alive/<actor_id>``, fetch the latest weights from the learner's queryable (retrying
 while the learner is away), then loop: adopt newer weights from the publisher, collect one
 time horizon, publish each segment (BLOCK + RELIABLE), publish a status now and then.
-After ``steps_per_version`` env steps (its share of the fleet's) on one policy version it waits for the next
+After ``steps_per_version`` samples (its share of the fleet's) of the agent the learner is short of
+(`actors.pacing.stage_progress`) on one policy version it waits for the next
 (`actors.pacing.VersionPacer`), so what it sends is still fresh when the learner reads it.
 While no learner is subscribed the actor waits instead of stepping, keeping its envs and
 episodes where they are; Zenoh reconnects by itself when the learner comes back.
@@ -68,6 +69,7 @@ class Actor:
         self.version = -1
         self.published = 0
         self.samples_published = 0  # segment samples put on the wire (the soak accounts for them)
+        self.agent_samples = {"uav": 0, "ugv": 0}  # the same, per agent (what the pacer counts)
         self.bad_weights = 0
         self.bad_weights_by_reason: dict[str, int] = {}
         self.weights_superseded = 0  # newer weights arrived before the last were read
@@ -189,7 +191,7 @@ class Actor:
         from minesar.wire.security import zenoh_config
         from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
         from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
-        from actors.pacing import VersionPacer
+        from actors.pacing import VersionPacer, stage_progress
         o = self.opts
         pacer = VersionPacer(o.steps_per_version, o.pace_patience_s)
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
@@ -233,7 +235,7 @@ class Actor:
                 if not pubs["uav"].matching_status.matching:
                     time.sleep(0.2)  # no learner listening: keep our place, do not step
                     continue
-                if pacer.should_wait((self.version, col.stage), col.env_steps):
+                if pacer.should_wait((self.version, col.stage), stage_progress(self.agent_samples, col.stage)):
                     self.weights_arrived.wait(0.05)  # this version's budget is spent
                     self.weights_arrived.clear()
                     # weights are published DROP where a subscriber's queue is full: ask for the
@@ -254,6 +256,7 @@ class Actor:
                     pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg))
                     self.published += 1
                     self.samples_published += len(seg)
+                    self.agent_samples[seg.agent] += len(seg)
                 now = time.monotonic()
                 if now - last_status >= o.status_every_s:
                     sps = (col.env_steps - steps0) / max(1e-9, now - t0)

@@ -1,5 +1,7 @@
 """Flow control for actors: the fleet collects about 1.5 updates' worth per policy version.
 
+An update's worth is counted in samples of the agent the learner is short of (``stage_progress``).
+
 Why: Zenoh's BLOCK congestion control only holds an actor once every buffer between it and
 the learner is full, and on one machine those buffers (the publisher's queue, the loopback
 socket, the subscriber's) hold tens of megabytes: hundreds of segments, many updates' worth.
@@ -25,7 +27,7 @@ BLOCK and pacing, and "Soak").
 from __future__ import annotations
 
 import time
-from typing import Callable, Hashable
+from typing import Callable, Hashable, Mapping
 
 
 # 1.5 updates of the paper's buffer (4096 samples per agent) for the whole fleet
@@ -38,6 +40,16 @@ def fleet_share(total: int, actors: int, granularity: int) -> int:
     if total <= 0:
         return 0
     return max(int(granularity), -(-int(total) // max(1, int(actors))))
+
+
+def stage_progress(samples: Mapping[str, int], stage: int) -> int:
+    """What a version's budget counts: the samples sent of the agent the learner waits for, the
+    slowest of those it trains (``learner.core``: ready when every training agent has a buffer).
+    Counting env steps instead stalled stage 2: an arrived UAV sends no samples while the UGV
+    drives on, so early in stage 2 one budget of env steps held a few hundred UAV samples, the
+    learner could not update, and every version cost the actor its whole patience (30 s)."""
+    agents = ("uav",) if stage == 1 else ("uav", "ugv")
+    return min(int(samples.get(a, 0)) for a in agents)
 
 
 class VersionPacer:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from actors.__main__ import build_parser, main
-from actors.pacing import VersionPacer, fleet_share
+from actors.pacing import VersionPacer, fleet_share, stage_progress
 
 
 class Clock:
@@ -85,3 +85,22 @@ def test_cli_flags_and_refusals(capsys):
     assert "--fleet-steps-per-version" in capsys.readouterr().err
     assert main(["--run-id", "r", "--num-actors", "3", "--fleet-actors", "2"]) == 2
     assert "fewer than this machine's --num-actors 3" in capsys.readouterr().err
+
+
+def test_stage_two_counts_the_agent_the_learner_is_short_of():
+    # stage 2 early on: the UAV arrives in a few seconds and sends nothing more while the untrained
+    # UGV drives to the time limit; the learner updates only once both have a buffer (learner.core.ready)
+    assert stage_progress({"uav": 900, "ugv": 5000}, 2) == 900
+    assert stage_progress({"uav": 900, "ugv": 5000}, 1) == 900
+    assert stage_progress({"uav": 7000, "ugv": 0}, 1) == 7000    # stage 1: the UGV does not train
+    clock = Clock()
+    p = VersionPacer(budget=6144, patience_s=30.0, clock=clock)
+    sent = {"uav": 0, "ugv": 0}
+    p.should_wait(7, stage_progress(sent, 2))
+    for _ in range(60):                       # 60 collects of 512 env steps: 30,720 env steps, 6,000 UAV
+        sent["uav"] += 100                    # the UAV flies 100 of each 512
+        sent["ugv"] += 512
+        assert not p.should_wait(7, stage_progress(sent, 2)), sent   # the learner still needs UAV samples
+    assert p.waits == 0
+    sent["uav"] += 200
+    assert p.should_wait(7, stage_progress(sent, 2))   # 6,200 UAV samples: now a version's worth
