@@ -919,20 +919,26 @@ def test_a_real32_parameter_is_set_as_real32(bridge, clock) -> None:
     assert (m.param_id, m.param_value, m.param_type) == ("X_GAIN", 0.5, M.MAV_PARAM_TYPE_REAL32)
 
 
-def test_ardupilot_refuses_when_a_parameter_is_never_answered(bridge, clock) -> None:
-    b = bridge
+def refusal_after_every_attempt(b: FlightBridge, clock: Clock, answered: dict[str, float]) -> VehicleRefused:
+    """What the preflight raises when only ``answered`` ever come back, after all its attempts."""
     uav = b.sides["uav"]
     ardu(b, clock)
-    feed(b, "uav", param_value("ATC_ANGLE_BOOST", 0.0))
-    feed(b, "uav", param_value("MOT_THST_HOVER", 0.5))
+    for name, v in answered.items():
+        feed(b, "uav", param_value(name, v))
     for _ in range(br.PARAM_ATTEMPTS):
         b._preflight(uav)
         clock.t += br.RETRY_S
-    assert uav.param_attempts == 8 and len(sent(b, "uav", "PARAM_REQUEST_READ")) == 8
+    assert uav.param_attempts == br.PARAM_ATTEMPTS
+    assert len(sent(b, "uav", "PARAM_REQUEST_READ")) == br.PARAM_ATTEMPTS
     with pytest.raises(VehicleRefused) as e:
         b._preflight(uav)
+    return e.value
+
+
+def test_ardupilot_refuses_when_a_parameter_is_never_answered(bridge, clock) -> None:
+    err = refusal_after_every_attempt(bridge, clock, {"ATC_ANGLE_BOOST": 0.0, "MOT_THST_HOVER": 0.5})
     g = ap.ARDUCOPTER.required[0]
-    assert str(e.value) == (
+    assert str(err) == (
         "uav (ArduCopter): GUID_OPTIONS never reported and could not be set to 8 (no PARAM_VALUE answered within "
         f"4 s). {g.why}. Refusing to fly: set it on the vehicle (e.g. MAVProxy: param set GUID_OPTIONS 8)")
 
@@ -950,18 +956,9 @@ def test_ardupilot_refuses_a_hover_throttle_it_cannot_scale_to_and_never_sets_it
 
 
 def test_ardupilot_refuses_when_the_hover_throttle_is_never_answered(bridge, clock) -> None:
-    b = bridge
-    uav = b.sides["uav"]
-    ardu(b, clock)
-    feed(b, "uav", param_value("GUID_OPTIONS", 8.0))
-    feed(b, "uav", param_value("ATC_ANGLE_BOOST", 0.0))
-    for _ in range(br.PARAM_ATTEMPTS):
-        b._preflight(uav)
-        clock.t += br.RETRY_S
-    with pytest.raises(VehicleRefused) as e:
-        b._preflight(uav)
-    assert str(e.value).startswith("uav (ArduCopter): MOT_THST_HOVER never reported (no PARAM_VALUE answered within 4 s)")
-    assert str(e.value).endswith("Refusing to fly: check it on the vehicle (e.g. MAVProxy: param show MOT_THST_HOVER)")
+    err = str(refusal_after_every_attempt(bridge, clock, {"GUID_OPTIONS": 8.0, "ATC_ANGLE_BOOST": 0.0}))
+    assert err.startswith("uav (ArduCopter): MOT_THST_HOVER never reported (no PARAM_VALUE answered within 4 s)")
+    assert err.endswith("Refusing to fly: check it on the vehicle (e.g. MAVProxy: param show MOT_THST_HOVER)")
 
 
 def test_ardupilot_refuses_when_a_parameter_keeps_its_value(bridge, clock) -> None:
