@@ -219,6 +219,7 @@ class FlightBridge:
         side = self.sides["uav"]
         # (an autopilot not yet recognised from its HEARTBEAT gets the PX4 contract's rates)
         level_hold = self.announced and not self.running and side.profile not in (None, PX4)
+        a = self.uav_obs.attitude
         if level_hold:
             # ArduPilot flies what it gets at once (no OFFBOARD-style gate): until the episode
             # starts, a level attitude at the measured heading and hover thrust. A rate command
@@ -231,12 +232,10 @@ class FlightBridge:
             act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
             cmd = action_to_command(act, self.scales)
             guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4
-            a = self.uav_obs.attitude
             if guard and a is not None:
                 cmd = self.tilt_guard.apply(cmd, (a.w, a.x, a.y, a.z), (a.rollspeed, a.pitchspeed, a.yawspeed))
         if self.thrust_scale != 1.0:
             cmd = RateThrustCommand(cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, min(1.0, cmd.thrust * self.thrust_scale))
-        a = self.uav_obs.attitude
         if level_hold and a is not None and self.stand_target == "attitude":
             yaw = math.atan2(2.0 * (a.w * a.z + a.x * a.y), 1.0 - 2.0 * (a.y * a.y + a.z * a.z))
             level = _to_local_q((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), side.frame_offset)

@@ -5,10 +5,9 @@ Every UAV action in [-1, 1]^4 becomes a MAVLink 2 SET_ATTITUDE_TARGET (#82) with
 collective thrust in 0..1. The simulator and a real flight bridge both go through these bytes,
 so a trained policy drives a real vehicle with the same scales (shipped in the policy manifest).
 
-A bridge may instead send the attitude the training vehicle would reach under those commands
-(``CommandEncoder.encode_attitude``: ``type_mask = 0``, the quaternion as the target, body rates
-as feed-forward, the same thrust; ``deploy/reference.py``): the autopilot's attitude loop then
-holds the training vehicle's tilt limit, which its rate loop does not have.
+``CommandEncoder.encode_attitude`` packs the other form (``type_mask = 0``: a quaternion as the
+target, body rates as feed-forward, the same thrust). The flight bridge sends it only to hold an
+ArduPilot vehicle level on the stand before an episode starts (deploy/bridge.py).
 """
 from __future__ import annotations
 
