@@ -20,6 +20,8 @@ import threading
 import time
 from pathlib import Path
 
+from deploy.fly_ardupilot import DEFAULT_THRUST_TO_WEIGHT
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -63,7 +65,8 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 
 
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
-                  params: dict[str, float] | None = None, thrust_to_weight: float = 4.0) -> dict:
+                  params: dict[str, float] | None = None,
+                  thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT) -> dict:
     from deploy.fly_ardupilot import airframe, fly
     o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params,
             quad=airframe(thrust_to_weight))
@@ -81,7 +84,6 @@ VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
 def variant_key(firmware_params: list[str], thrust_to_weight: float) -> str:
     """Where an ArduCopter run's result goes: the default airframe and firmware ("ardupilot"), or a
     variant of either (its own table column)."""
-    from deploy.fly_ardupilot import DEFAULT_THRUST_TO_WEIGHT
     key = "ardupilot"
     if thrust_to_weight != DEFAULT_THRUST_TO_WEIGHT:
         key += f"-tw{thrust_to_weight:g}"
@@ -92,8 +94,8 @@ def variant_key(firmware_params: list[str], thrust_to_weight: float) -> str:
 
 def table(data: dict) -> str:
     extra = sorted({k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")})
-    head = ("| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL (T/W 4 airframe) | "
-            "gap (eval - ArduCopter) |")
+    head = (f"| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL "
+            f"(T/W {DEFAULT_THRUST_TO_WEIGHT:g} airframe) | gap (eval - ArduCopter) |")
     for k in extra:
         head += f" {VARIANT_LABELS.get(k, k)} | gap |"
     rows = [head, "|---|---|---|---|---|---|---|" + "---|---|" * len(extra)]
@@ -148,7 +150,7 @@ def main() -> int:
     ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
     ap.add_argument("--firmware-param", action="append", default=[], metavar="NAME=VALUE",
                     help="an ArduCopter parameter for the ardupilot runner (repeatable); results go under 'ardupilot-tuned'")
-    ap.add_argument("--thrust-to-weight", type=float, default=4.0,
+    ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe (deploy.fly_ardupilot --thrust-to-weight; default: %(default)s, its default); "
                          "results of another go under 'ardupilot-twN'")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
