@@ -29,6 +29,8 @@ from __future__ import annotations
 import time
 from typing import Callable, Hashable, Mapping
 
+from minesar.sim.spec import stage_agents
+
 
 # 1.5 updates of the paper's buffer (4096 samples per agent) for the whole fleet
 FLEET_STEPS_PER_VERSION = 6144
@@ -48,8 +50,7 @@ def stage_progress(samples: Mapping[str, int], stage: int) -> int:
     Counting env steps instead stalled stage 2: an arrived UAV sends no samples while the UGV
     drives on, so early in stage 2 one budget of env steps held a few hundred UAV samples, the
     learner could not update, and every version cost the actor its whole patience (30 s)."""
-    agents = ("uav",) if stage == 1 else ("uav", "ugv")
-    return min(int(samples.get(a, 0)) for a in agents)
+    return min(int(samples.get(a, 0)) for a in stage_agents(stage))
 
 
 class VersionPacer:

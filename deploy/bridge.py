@@ -53,6 +53,7 @@ from minesar.mavlink.ids import (AUTOPILOT_COMPONENT, BRIDGE_COMPONENT, BRIDGE_S
 from minesar.mavlink.ugv_setpoint import UGVSetpoint, encode_ugv_setpoint
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
+from minesar.rotation import yaw_rad
 from minesar.stats import percentile, wilson_interval
 
 M = mavlink2
@@ -237,7 +238,7 @@ class FlightBridge:
         if self.thrust_scale != 1.0:
             cmd = RateThrustCommand(cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate, min(1.0, cmd.thrust * self.thrust_scale))
         if level_hold and a is not None and self.stand_target == "attitude":
-            yaw = math.atan2(2.0 * (a.w * a.z + a.x * a.y), 1.0 - 2.0 * (a.y * a.y + a.z * a.z))
+            yaw = yaw_rad(a.w, a.x, a.y, a.z)
             level = _to_local_q((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), side.frame_offset)
             frame = self.uav_encoder.encode_attitude(level, cmd, tick & 0xFFFFFFFF)
         else:

@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from minesar.rotation import yaw_rad
+
 __all__ = ["QuadParams", "MotorQuad", "MOTORS_X"]
 
 # (angle deg clockwise from nose, yaw factor): ArduPilot QUAD X motors 1..4
@@ -177,5 +179,4 @@ class MotorQuad:
 
     @property
     def yaw(self) -> float:
-        w, x, y, z = self.qw, self.qx, self.qy, self.qz
-        return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        return yaw_rad(self.qw, self.qx, self.qy, self.qz)

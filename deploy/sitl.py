@@ -51,7 +51,7 @@ from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_I
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
 from minesar.sim import HOLD
 from minesar.sim.env_config import EnvConfig, add_env_arguments, env_from_arguments
-from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_BEAM_ANGLES_DEG
+from minesar.sim.spec import UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_BEAM_ANGLES_DEG, stage_agents
 from minesar.stats import wilson_interval
 
 M = mavlink2
@@ -158,7 +158,7 @@ class MineSITL:
             v.statustext = self._say
             v.on_request = self._request_handler(v)
         self.announcer = EpisodeAnnouncer(self.vehicles["uav"].send)  # from the UAV's system id
-        self.acting = ("uav",) if stage == 1 else ("uav", "ugv")
+        self.acting = stage_agents(stage)
         self.tick = 0
         self.episode = -1
         self.state = "waiting"

@@ -32,7 +32,7 @@ from learner.tensorboard import TensorBoardLog
 from minesar.metrics import append_row
 from minesar.nn.policy import save_policy
 from minesar.segment import SEGMENT_ARRAYS, EpisodeStat, Segment
-from minesar.sim.spec import AGENTS
+from minesar.sim.spec import AGENTS, stage_agents
 
 log = logging.getLogger("minesar.learner")
 
@@ -148,7 +148,7 @@ class LearnerCore:
         return int(self.counters["env_steps"])
 
     def training_agents(self) -> tuple[str, ...]:
-        return AGENTS if self.stage == 2 else ("uav",)
+        return stage_agents(self.stage)
 
     def done(self) -> bool:
         stop = self.cfg.stop_at_steps or self.cfg.max_steps

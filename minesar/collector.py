@@ -13,7 +13,7 @@ import numpy as np
 from minesar.nn.policy import Policy
 from minesar.segment import EpisodeStat, Segment
 from minesar.sim.env_config import EnvConfig
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
+from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, stage_agents
 
 
 @dataclass
@@ -87,7 +87,7 @@ class Collector:
     def collect(self, steps: int) -> tuple[list[Segment], list[EpisodeStat]]:
         """Advance every env ``steps`` times; return the segments (one per env and agent, at most
         ``steps`` long) and the episodes that finished."""
-        for agent in (AGENTS if self.stage == 2 else ("uav",)):
+        for agent in stage_agents(self.stage):
             if agent not in self.policies:
                 raise RuntimeError(f"collector: no weights for {agent!r} yet (stage {self.stage})")
         for _ in range(steps):

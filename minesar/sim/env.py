@@ -40,11 +40,12 @@ from pettingzoo import ParallelEnv
 
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
+from minesar.rotation import roll_pitch_yaw_rad
 from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, range_overrides, load_layout, random_layout, random_mine
 from minesar.sim.readings import UAVReadings, UGVReadings
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
 from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
-                              UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, uav_observation, ugv_observation)
+                              UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, stage_agents, uav_observation, ugv_observation)
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
 from minesar.sim.ugv import UGVParams, UGVState, UGVVelocity, ugv_move, ugv_step
 from minesar.sim.vehicle_noise import EpisodeVehicle, VehicleRandomization
@@ -109,8 +110,7 @@ class MineEnv(ParallelEnv):
                  command_scales: CommandScales | None = None, mavlink: bool = True,
                  randomize_layout: bool | dict = False, randomize_obstacles: bool | dict = False, randomize_mine: bool | dict = False,
                  vehicle_randomization: VehicleRandomization | dict | None = None) -> None:
-        if stage not in (1, 2):
-            raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
+        stage_agents(stage)  # refuses a stage other than 1 or 2
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']}")
         self.base_layout = load_layout(layout) if not isinstance(layout, Layout) else layout
@@ -219,7 +219,7 @@ class MineEnv(ParallelEnv):
         self.d_cross = math.hypot(self.victim[0] - L.x_cross, self.victim[1])
         self._uav_d = self._dist(self.uav.x, self.uav.y)
         self._ugv_d = self._dist(self.ugv.x, self.ugv.y)
-        self.agents = ["uav"] if self.stage == 1 else ["uav", "ugv"]
+        self.agents = list(stage_agents(self.stage))
         self.returns = {"uav": 0.0, "ugv": 0.0}
         self.outcome = {a: {"arrived": False, "collided": False, "timeout": False} for a in self.possible_agents}
         self.trajectory = {"uav": [(self.uav.x, self.uav.y, self.uav.altitude)], "ugv": [(self.ugv.x, self.ugv.y)]}
@@ -472,6 +472,7 @@ class MineEnv(ParallelEnv):
             forward, down, victim = self._ranges("uav")
             u = self.uav
             w, x, y, z = u.qw, u.qx, u.qy, u.qz
+            roll, pitch, yaw = roll_pitch_yaw_rad(w, x, y, z)
             fr, dr = L.uav_forward_range, L.uav_down_range
             return UAVReadings(
                 forward_ranges_m=_metres(forward, fr), forward_max_range_m=fr,
@@ -479,8 +480,7 @@ class MineEnv(ParallelEnv):
                 down_victim=tuple(bool(v > 0.5) for v in victim),
                 position_m=(u.x, u.y, u.z), velocity_m_s=(u.vx, u.vy, u.vz), quaternion=(w, x, y, z),
                 body_rates_rad_s=(u.p, u.q, u.r),
-                roll_rad=math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-                pitch_rad=math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))), yaw_rad=u.yaw)
+                roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw)
         (ranges,) = self._ranges(agent)
         g, lr = self.ugv, L.ugv_lidar_range
         c, s = math.cos(g.yaw), math.sin(g.yaw)

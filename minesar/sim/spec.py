@@ -13,6 +13,15 @@ import numpy as np
 
 AGENTS: tuple[str, str] = ("uav", "ugv")
 
+
+def stage_agents(stage: int) -> tuple[str, ...]:
+    """The agents that act and learn in a training stage: the UAV alone in stage 1, both in
+    stage 2 (the paper's two stages). The learner, the actors' collectors and pacing, and the
+    SITL all ask this one rule."""
+    if stage not in (1, 2):
+        raise ValueError(f"stage: must be 1 or 2, got {stage!r}")
+    return AGENTS if stage == 2 else ("uav",)
+
 # --- UAV -------------------------------------------------------------------
 # Forward beams: horizontal, in the body's heading frame, at flight altitude.
 UAV_FORWARD_BEAM_ANGLES_DEG: tuple[float, ...] = (-60.0, -45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0, 60.0)

@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 from minesar.mavlink.commands import CommandScales, RateThrustCommand
+from minesar.rotation import yaw_rad
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,7 @@ class UAVState:
 
     @property
     def yaw(self) -> float:
-        w, x, y, z = self.qw, self.qx, self.qy, self.qz
-        return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        return yaw_rad(self.qw, self.qx, self.qy, self.qz)
 
     @property
     def tilt(self) -> float:

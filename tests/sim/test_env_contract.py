@@ -376,3 +376,20 @@ def test_start_headings_are_redrawn_only_when_asked():
     assert L.uav_start_yaw_deg != 0.0
     assert math.isclose(2 * math.atan2(env.uav.qz, env.uav.qw), math.radians(L.uav_start_yaw_deg), abs_tol=1e-9)
     assert math.isclose(env.ugv.yaw, math.radians(L.ugv_start_yaw_deg), abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("stage, acting", [(1, ["uav"]), (2, ["uav", "ugv"])])
+def test_the_env_acts_the_agents_its_stage_trains(stage, acting):
+    """The learner, the actors' pacing and the SITL read `stage_agents`; the env must agree, or
+    stage-1 segments would carry a UGV nobody trains."""
+    from minesar.sim.spec import stage_agents
+    env = make_env("original", seed=0)
+    env.stage = stage
+    obs, _ = env.reset(seed=0)
+    assert list(stage_agents(stage)) == acting == env.agents == list(obs)
+
+
+def test_stage_agents_refuses_a_stage_the_paper_does_not_have():
+    from minesar.sim.spec import stage_agents
+    with pytest.raises(ValueError, match="stage: must be 1 or 2"):
+        stage_agents(3)
