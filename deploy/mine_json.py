@@ -317,6 +317,8 @@ class MineJSONWorld:
         free = self.state == "running" and "uav" in self.env.agents and not self.uav_crashed
         if free:
             q.step(pwm, dt)
+        elif not q.catch(dt):
+            pass  # caught by the stand: braked to rest with the IMU feeling it, so the EKF sees no GPS glitch
         elif self.state == "ended":
             q.right(dt)  # picked up: back to level (gyro reads the turn), so the reset's level pose is no jump
         else:

@@ -96,9 +96,38 @@ class MotorQuad:
         """On the stand: no motion, the accelerometer reads gravity's reaction."""
         self.vx = self.vy = self.vz = 0.0
         self.wx = self.wy = self.wz = 0.0
+        self._feel(0.0, 0.0, 0.0)
+
+    def _feel(self, ax: float, ay: float, az: float) -> None:
+        """The accelerometer for a world (NED) acceleration: the specific force R^T (a - g), body frame."""
         w, x, y, z = self.qw, self.qx, self.qy, self.qz
-        g = self.p.gravity  # R^T (0, 0, -g): the third row of R, times -g
-        self.accel_body = (-g * 2 * (x * z - w * y), -g * 2 * (y * z + w * x), -g * (1 - 2 * (x * x + y * y)))
+        sx, sy, sz = ax, ay, az - self.p.gravity
+        self.accel_body = (
+            (1 - 2 * (y * y + z * z)) * sx + 2 * (x * y + w * z) * sy + 2 * (x * z - w * y) * sz,
+            2 * (x * y - w * z) * sx + (1 - 2 * (x * x + z * z)) * sy + 2 * (y * z + w * x) * sz,
+            2 * (x * z + w * y) * sx + 2 * (y * z - w * x) * sy + (1 - 2 * (x * x + y * y)) * sz,
+        )
+
+    def catch(self, dt: float, max_decel_m_s2: float = 10.0) -> bool:
+        """Braked to rest by the stand at up to ``max_decel_m_s2``, the accelerometer reading the
+        braking; True once at rest. Stopping a moving body within one frame would put a velocity
+        step that its IMU never felt into the firmware's GPS: ArduPilot's EKF reads that as a GPS
+        glitch, dead-reckons on its old velocity and starts the next episode metres off."""
+        speed = math.sqrt(self.vx * self.vx + self.vy * self.vy + self.vz * self.vz)
+        self.wx = self.wy = self.wz = 0.0
+        if speed < 1e-9:
+            self.hold()
+            return True
+        k = min(1.0, max_decel_m_s2 * dt / speed)
+        dvx, dvy, dvz = -self.vx * k, -self.vy * k, -self.vz * k
+        self.x += (self.vx + 0.5 * dvx) * dt
+        self.y += (self.vy + 0.5 * dvy) * dt
+        self.z += (self.vz + 0.5 * dvz) * dt
+        self.vx, self.vy, self.vz = self.vx + dvx, self.vy + dvy, self.vz + dvz
+        if k >= 1.0:
+            self.vx = self.vy = self.vz = 0.0
+        self._feel(dvx / dt, dvy / dt, dvz / dt)
+        return False
 
     def right(self, dt: float, max_rate: float = 1.5) -> None:
         """Held, turned back to level at its heading at up to ``max_rate`` rad/s; the gyro reads the turn."""
@@ -169,13 +198,7 @@ class MotorQuad:
         self.x += self.vx * dt
         self.y += self.vy * dt
         self.z += self.vz * dt
-        # specific force in the body frame: R^T (a - g_ned)
-        sx, sy, sz = ax, ay, az - P.gravity
-        self.accel_body = (
-            (1 - 2 * (y * y + z * z)) * sx + 2 * (x * y + w * z) * sy + 2 * (x * z - w * y) * sz,
-            2 * (x * y - w * z) * sx + (1 - 2 * (x * x + z * z)) * sy + 2 * (y * z + w * x) * sz,
-            2 * (x * z + w * y) * sx + 2 * (y * z - w * x) * sy + (1 - 2 * (x * x + y * y)) * sz,
-        )
+        self._feel(ax, ay, az)
 
     @property
     def yaw(self) -> float:

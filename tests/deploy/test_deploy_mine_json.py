@@ -158,3 +158,36 @@ def test_righting_turns_back_to_level_with_the_gyro_reading_it() -> None:
         turned += abs(q.wx) * dt
         assert math.sqrt(q.wx ** 2 + q.wy ** 2 + q.wz ** 2) <= 1.5 + 1e-9
     assert abs(q.qx) < 1e-6 and abs(q.qy) < 1e-6 and turned == pytest.approx(math.radians(150), rel=1e-3)
+
+
+def _world_accel(q: MotorQuad) -> tuple[float, float, float]:
+    """What an EKF integrates: R accel_body + g (NED)."""
+    w, x, y, z = q.qw, q.qx, q.qy, q.qz
+    fx, fy, fz = q.accel_body
+    return ((1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz,
+            2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz,
+            2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + q.p.gravity)
+
+
+def test_the_stand_brakes_a_moving_body_with_the_imu_feeling_it() -> None:
+    """The end of an episode stops a UAV flying at 4 m/s. What the accelerometer reads while it
+    stops must add up to the velocity it lost, and the position must move on continuously: a stop
+    within one frame is a velocity step the IMU never felt, which ArduCopter's EKF took for a GPS
+    glitch (position errors of 1-50 m at the next episode's start, before this)."""
+    q = MotorQuad()
+    a = math.radians(20) / 2
+    q.qw, q.qx, q.qy, q.qz = math.cos(a), 0.0, -math.sin(a), 0.0  # pitched forward
+    q.vx, q.vy, q.vz = 4.0, -1.0, 0.3
+    dt, felt, frames = 1 / 400, [0.0, 0.0, 0.0], 0
+    x0, last_x = q.x, q.x
+    while not q.catch(dt, max_decel_m_s2=10.0):
+        frames += 1
+        felt = [f + a_ * dt for f, a_ in zip(felt, _world_accel(q))]
+        assert abs(q.x - last_x) <= 4.0 * dt + 1e-12  # no jump
+        last_x = q.x
+        assert math.sqrt(sum(c * c for c in (_world_accel(q)))) <= 10.0 + 1e-9
+    assert felt == pytest.approx([-4.0, 1.0, -0.3], abs=1e-9)
+    assert (q.vx, q.vy, q.vz) == (0.0, 0.0, 0.0)
+    assert frames == pytest.approx(math.sqrt(4 ** 2 + 1 + 0.3 ** 2) / 10.0 / dt, abs=1)
+    assert q.x - x0 == pytest.approx(17.09 / (2 * 10.0) * 4.0 / math.sqrt(17.09), rel=0.01)  # v^2 / 2a, along v
+    assert q.catch(dt) and _world_accel(q) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)  # at rest: gravity's reaction
