@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
               tilt_guard=not args.no_tilt_guard, quad=airframe(args.thrust_to_weight))
     if args.json:
+        out["command"] = "python -m deploy.fly_ardupilot " + " ".join(sys.argv[1:] if argv is None else argv)
         Path(args.json).write_text(json.dumps(out, indent=2))
     b, w = out["bridge"], out["world"] or {}
     print(f"fly_ardupilot: {args.layout}: {b['episodes']} episodes, success {b['success_rate']:.1%} "

@@ -70,15 +70,22 @@ def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: 
     from deploy.fly_ardupilot import airframe, fly
     o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params,
             quad=airframe(thrust_to_weight))
+    return flight_entry(o, params)
+
+
+def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
+    """One table entry from what ``deploy.fly_ardupilot.fly`` returns (and ``--json`` writes)."""
     w = o["world"] or {}
     return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
-            "wall_s": o["wall_s"], "speedup": speedup, "firmware_params": params or {}, "thrust_to_weight": thrust_to_weight,
+            "wall_s": o["wall_s"], "speedup": o["speedup"], "firmware_params": params or {},
+            "thrust_to_weight": o["thrust_to_weight"],
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
 VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
-                  "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's)"}
+                  "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
+                  "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)"}
 
 
 def variant_key(firmware_params: list[str], thrust_to_weight: float) -> str:
@@ -153,6 +160,9 @@ def main() -> int:
     ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe (deploy.fly_ardupilot --thrust-to-weight; default: %(default)s, its default); "
                          "results of another go under 'ardupilot-twN'")
+    ap.add_argument("--add-flight", nargs=2, action="append", default=[], metavar=("MODEL/LAYOUT", "FLIGHT_JSON"),
+                    help="record a flight made with python -m deploy.fly_ardupilot --json (its default firmware "
+                         "parameters) as that model and layout's ArduCopter result, instead of flying again")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
     ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
                     help="only print the rate-step table of these python -m deploy.rate_step --json files")
@@ -166,6 +176,15 @@ def main() -> int:
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {"runs": {}}
     data["command"] = " ".join(sys.argv)
+    for key, flight in args.add_flight:
+        o = json.loads(Path(flight).read_text())
+        if o.get("layout") != key.split("/")[-1]:
+            ap.error(f"--add-flight {key}: {flight} flew layout {o.get('layout')!r}")
+        r = flight_entry(o)
+        r["seed"], r["runner_wall_s"], r["command"] = o["seed"], o["wall_s"], o.get("command")
+        data["runs"].setdefault(key, {})[variant_key([], r["thrust_to_weight"])] = r
+    if args.add_flight:
+        args.models = []
     for model in args.models:
         policy = export(model, Path(args.onnx))
         for layout in args.layouts:
