@@ -1,9 +1,9 @@
 """Rate-step response of ArduCopter's inner loop against the training vehicle's (minesar/sim/uav.py).
 
-    python -m deploy.rate_step [--physics json|quad] [--rate 1.0] [--steps 3] [--json OUT]
+    python -m deploy.rate_step [--physics json|quad] [--axis roll|pitch|yaw] [--rate 1.0] [--steps 3] [--json OUT]
 
 ArduCopter SITL (the real firmware) in GUIDED_NOGPS, GUID_OPTIONS=8, ATC_ANGLE_BOOST=0, hovering
-on SET_ATTITUDE_TARGET (type_mask 128) at 50 Hz, gets roll-rate steps of ``--rate`` rad/s for
+on SET_ATTITUDE_TARGET (type_mask 128) at 50 Hz, gets body-rate steps (``--axis``, roll by default) of ``--rate`` rad/s for
 0.3 s (then back to 0); ATTITUDE is streamed at 100 Hz. Physics: ``json`` = deploy.quad's
 motor-level body (what the mine flights use) served here as the JSON backend; ``quad`` =
 ArduPilot's own SITL quad (another body, the firmware's default tuning target).
@@ -47,7 +47,6 @@ class FreeFlightJSON:
         self.free = False
         self.stop = False
         self.t = 0.0
-        self.truth: list[tuple[float, float]] = []  # (physics time, roll rate)
         self.th = threading.Thread(target=self.run, daemon=True)
         self.th.start()
 
@@ -67,7 +66,6 @@ class FreeFlightJSON:
                 dt = min(max(1.0 / rate, 1 / 4000), 0.02)
                 if self.free:
                     q.step(pwm, dt)
-                    self.truth.append((self.t, q.wx))
                 else:
                     q.hold()
                 self.t += dt
@@ -80,8 +78,12 @@ class FreeFlightJSON:
         self.sock.close()
 
 
+AXES = ("roll", "pitch", "yaw")
+
+
 class Client:
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, axis: str = "roll") -> None:
+        self.axis = AXES.index(axis)
         self.link = UdpLink(f"udpin:127.0.0.1:{port}")
         self.w, self.r = FrameWriter(255, M.MAV_COMP_ID_ONBOARD_COMPUTER), FrameReader()
         self.armed, self.mode, self.params, self.acks = False, -1, {}, {}
@@ -102,7 +104,7 @@ class Client:
                     if t == "HEARTBEAT":
                         self.armed, self.mode = bool(m.base_mode & px4.BASE_ARMED), m.custom_mode
                     elif t == "ATTITUDE":
-                        self.att.append((m.time_boot_ms, m.rollspeed))
+                        self.att.append((m.time_boot_ms, (m.rollspeed, m.pitchspeed, m.yawspeed)[self.axis]))
                         self.boot_ms = m.time_boot_ms
                     elif t == "PARAM_VALUE":
                         self.params[m.param_id] = m.param_value
@@ -116,9 +118,11 @@ class Client:
         p = list(p) + [0.0] * (7 - len(p))
         self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
 
-    def setpoint(self, roll_rate: float, thrust: float) -> None:
-        self.send(M.MAVLink_set_attitude_target_message(self.boot_ms, 1, 1, 128, [1, 0, 0, 0], roll_rate, 0.0, 0.0,
-                                                        thrust))
+    def setpoint(self, rate: float, thrust: float) -> None:
+        """``rate`` (rad/s) on this client's axis, 0 on the others."""
+        rates = [0.0, 0.0, 0.0]
+        rates[self.axis] = rate
+        self.send(M.MAVLink_set_attitude_target_message(self.boot_ms, 1, 1, 128, [1, 0, 0, 0], *rates, thrust))
 
 
 def first_order_fit(t: np.ndarray, r: np.ndarray, step: float) -> tuple[float, float]:
@@ -145,8 +149,10 @@ def step_metrics(t: np.ndarray, r: np.ndarray, step: float) -> dict[str, float]:
 
 
 def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: float = 1.0, log=print,
-            extra_params: dict[str, float] | None = None, thrust_to_weight: float = 2.0) -> dict[str, Any]:
-    """``thrust_to_weight``: of deploy.quad's body (json physics; 2 is the training vehicle's)."""
+            extra_params: dict[str, float] | None = None, thrust_to_weight: float = 2.0,
+            axis: str = "roll") -> dict[str, Any]:
+    """``thrust_to_weight``: of deploy.quad's body (json physics; 2 is the training vehicle's);
+    ``axis``: the body rate stepped (roll, pitch or yaw)."""
     from minesar.sim.uav import UAVParams
     work = Path(tempfile.mkdtemp(prefix="minesar-ratestep-"))
     (port,) = free_udp_ports(1)
@@ -160,7 +166,7 @@ def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: f
     sitl = ardupilot.ArduCopterSITL(work, f"udpclient:127.0.0.1:{port}",
                                     model="JSON:127.0.0.1" if physics == "json" else "quad", params=params,
                                     speedup=speedup, instance=instance)
-    c = Client(port)
+    c = Client(port, axis)
     results: list[dict[str, float]] = []
     try:
         sitl.start()
@@ -182,10 +188,10 @@ def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: f
         if server:
             server.free = True
 
-        def hold(roll_rate: float, seconds: float, thrust: float) -> None:
+        def hold(rate: float, seconds: float, thrust: float) -> None:
             end = time.monotonic() + seconds / speedup
             while time.monotonic() < end:
-                c.setpoint(roll_rate, thrust)
+                c.setpoint(rate, thrust)
                 c.poll(0.02 / speedup)
         hold(0.0, 2.0, 0.6)      # lift off the ground (ArduPilot's own physics starts on the ground)
         hold(0.0, 2.0, hover)
@@ -209,7 +215,7 @@ def measure(physics: str = "json", rate: float = 1.0, steps: int = 3, speedup: f
     tau = UAVParams().rate_tau
     keys = results[0].keys() if results else []
     mean = {k: float(np.nanmean([r[k] for r in results])) for k in keys if k != "sign"}
-    return {"physics": physics, "step_rad_s": rate, "params": extra_params or {}, "steps": results, "mean": mean,
+    return {"physics": physics, "axis": axis, "step_rad_s": rate, "params": extra_params or {}, "steps": results, "mean": mean,
             "thrust_to_weight": thrust_to_weight if physics == "json" else None,
             "uav_py": {"model": "first-order lag", "rate_tau_s": tau, "delay_10pct_s": -tau * math.log(0.9),
                        "t63_s": tau, "rise_10_90_s": tau * math.log(9.0), "overshoot": 0.0},
@@ -220,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m deploy.rate_step", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--physics", choices=("json", "quad"), default="json")
-    ap.add_argument("--rate", type=float, default=1.0, help="roll-rate step (rad/s)")
+    ap.add_argument("--rate", type=float, default=1.0, help="rate step (rad/s)")
+    ap.add_argument("--axis", choices=AXES, default="roll", help="the body rate stepped (default: roll)")
     ap.add_argument("--steps", type=int, default=3, help="step pairs (+rate, -rate)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--thrust-to-weight", type=float, default=2.0,
@@ -240,11 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     if not 1.2 <= args.thrust_to_weight <= 10:
         print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
         return 2
-    out = measure(args.physics, args.rate, args.steps, extra_params=extra, thrust_to_weight=args.thrust_to_weight)
+    out = measure(args.physics, args.rate, args.steps, extra_params=extra, thrust_to_weight=args.thrust_to_weight,
+                  axis=args.axis)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     m, u = out["mean"], out["uav_py"]
-    print(f"rate_step ({args.physics}): firmware t63 {m.get('t63_s', math.nan) * 1e3:.0f} ms, fit delay "
+    print(f"rate_step ({args.physics}, {args.axis}): firmware t63 {m.get('t63_s', math.nan) * 1e3:.0f} ms, fit delay "
           f"{m.get('fit_delay_s', math.nan) * 1e3:.0f} ms + tau {m.get('fit_tau_s', math.nan) * 1e3:.0f} ms, overshoot "
           f"{m.get('overshoot', math.nan):.0%} | uav.py tau {u['rate_tau_s'] * 1e3:.0f} ms", flush=True)
     return 0

@@ -136,6 +136,8 @@ def rate_table(paths: list[str]) -> str:
         m, u = d["mean"], d["uav_py"]
         params = ", ".join(f"{k}={v:g}" for k, v in d.get("params", {}).items()) or "defaults"
         physics = d["physics"] if d["physics"] != "json" else f"json, T/W {d.get('thrust_to_weight') or 2:g}"
+        if d.get("axis", "roll") != "roll":
+            physics += f", {d['axis']} axis"
         rows.append(f"| {physics} | {params} | {len(d['steps'])} | {m['delay_10pct_s'] * 1e3:.0f} ms | "
                     f"{m['t63_s'] * 1e3:.0f} ms | {m['rise_10_90_s'] * 1e3:.0f} ms | {m['overshoot']:+.0%} | "
                     f"{m['fit_delay_s'] * 1e3:.0f} + {m['fit_tau_s'] * 1e3:.0f} ms |")

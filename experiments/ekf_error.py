@@ -1,0 +1,116 @@
+"""How far ArduCopter's EKF was from the truth in each episode of a deploy.fly_ardupilot flight.
+
+    python -m experiments.ekf_error WORKDIR [--json OUT]
+
+WORKDIR is a flight's folder (``deploy.fly_ardupilot --workdir``): its ``sitl/logs/*.BIN``
+DataFlash log holds the EKF's estimate (XKF1, core 0: PN, PE, Yaw) beside the physics state SITL
+was given (SIM2: PN, PE; SIM: Yaw), both in the firmware's frame; ``trace.jsonl`` says when each
+episode ran and ``world.json`` how it ended. Per episode: the largest horizontal position error
+and heading error while it ran. The policy reads its position from that estimate, so an error of
+a metre in an 8 m tunnel decides episodes (docs/deploy.md, "The reset glitch").
+"""
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def read_log(path: Path) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, float, float, float]]]:
+    """(truth, estimate): (time s, north m, east m, yaw deg) from a DataFlash log."""
+    from pymavlink import DFReader
+    log = DFReader.DFReader_binary(str(path), zero_time_base=True)
+    truth_pos: list[tuple[float, float, float]] = []
+    truth_yaw: list[tuple[float, float]] = []
+    est: list[tuple[float, float, float, float]] = []
+    while True:
+        m = log.recv_match(type=["XKF1", "SIM2", "SIM"])
+        if m is None:
+            break
+        t, kind = m.TimeUS / 1e6, m.get_type()
+        if kind == "SIM2":
+            truth_pos.append((t, m.PN, m.PE))
+        elif kind == "SIM":
+            truth_yaw.append((t, m.Yaw))
+        elif m.C == 0:
+            est.append((t, m.PN, m.PE, m.Yaw))
+    if not truth_pos or not truth_yaw or not est:
+        raise ValueError(f"{path}: no SIM2, SIM or XKF1 messages (a SITL log of ArduCopter with the JSON backend?)")
+    yt = [y[0] for y in truth_yaw]
+    truth = []
+    for t, n, e in truth_pos:
+        i = min(bisect.bisect_left(yt, t), len(yt) - 1)
+        truth.append((t, n, e, truth_yaw[i][1]))
+    return truth, est
+
+
+def episode_errors(workdir: str | Path) -> list[dict[str, Any]]:
+    work = Path(workdir)
+    logs = sorted((work / "sitl" / "logs").glob("*.BIN"))
+    if not logs:
+        raise FileNotFoundError(f"{work}: no sitl/logs/*.BIN (a deploy.fly_ardupilot --workdir?)")
+    truth, est = read_log(logs[-1])
+    tt = [s[0] for s in truth]
+    spans: dict[int, list[float]] = {}
+    with open(work / "trace.jsonl") as f:
+        for line in f:
+            r = json.loads(line)
+            if r["state"] == "running":
+                spans.setdefault(r["ep"], [r["t"], r["t"]])[1] = r["t"]
+    results = {r["episode"]: r for r in json.loads((work / "world.json").read_text())["results"]}
+    out = []
+    for ep, (t0, t1) in sorted(spans.items()):
+        pos, yaw = [], []
+        for t, n, e, y in est:
+            if t0 <= t <= t1:
+                i = min(bisect.bisect_left(tt, t), len(tt) - 1)
+                pos.append(math.hypot(n - truth[i][1], e - truth[i][2]))
+                yaw.append(abs(_wrap_deg(y - truth[i][3])))
+        if pos:
+            out.append({"episode": ep, "success": results.get(ep, {}).get("success"),
+                        "max_position_error_m": max(pos), "max_yaw_error_deg": max(yaw), "samples": len(pos)})
+    return out
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    errs = sorted(r["max_position_error_m"] for r in rows)
+    return {"episodes": len(rows), "median_max_position_error_m": errs[len(errs) // 2] if errs else None,
+            "worst_position_error_m": errs[-1] if errs else None,
+            "episodes_over_0_5_m": sum(e > 0.5 for e in errs), "episodes_over_1_m": sum(e > 1.0 for e in errs),
+            "worst_yaw_error_deg": max((r["max_yaw_error_deg"] for r in rows), default=None)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.ekf_error", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("workdir", help="a deploy.fly_ardupilot --workdir")
+    ap.add_argument("--json", default=None, help="write the per-episode rows and the summary here")
+    args = ap.parse_args(argv)
+    try:
+        rows = episode_errors(args.workdir)
+    except (OSError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for r in rows:
+        ok = {True: "ok", False: "FAIL", None: "?"}[r["success"]]
+        print(f"episode {r['episode']:3d} {ok:4s} EKF position error up to {r['max_position_error_m']:6.2f} m, "
+              f"heading {r['max_yaw_error_deg']:5.1f} deg")
+    s = summary(rows)
+    print(f"{s['episodes']} episodes: median of the per-episode worst {s['median_max_position_error_m']:.2f} m, "
+          f"worst {s['worst_position_error_m']:.2f} m, {s['episodes_over_1_m']} over 1 m, "
+          f"heading within {s['worst_yaw_error_deg']:.1f} deg")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"workdir": str(args.workdir), "summary": s, "episodes": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
