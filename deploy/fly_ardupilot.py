@@ -49,7 +49,7 @@ def airframe(thrust_to_weight: float) -> QuadParams:
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
         workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
         extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
-        tilt_guard: bool = True, stand_target: str = "attitude") -> dict[str, Any]:
+        tilt_guard: bool = True, stand_target: str = "attitude", disarm_on_crash: bool = False) -> dict[str, Any]:
     quad = quad or airframe(DEFAULT_THRUST_TO_WEIGHT)
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
@@ -69,7 +69,8 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
                               "--episodes", str(episodes), "--port", str(json_port),
                               "--autopilot", f"udpin:127.0.0.1:{p_world}", "--sensors", f"udpout:127.0.0.1:{p_sensors}",
                               "--json", str(world_json), "--trace", str(work / "trace.jsonl"),
-                              "--hover-thrust", str(quad.hover_thrust)], cwd=ROOT, stdout=open(work / "world.log", "w"),
+                              "--hover-thrust", str(quad.hover_thrust)] + (["--disarm-on-crash"] if disarm_on_crash else []),
+                             cwd=ROOT, stdout=open(work / "world.log", "w"),
                              stderr=subprocess.STDOUT, preexec_fn=ardupilot._die_with_parent)
     params = {**quad.firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
     sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
@@ -94,7 +95,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         sitl.stop()
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
-                           "tilt_guard": tilt_guard,
+                           "tilt_guard": tilt_guard, "disarm_on_crash": disarm_on_crash,
                            "thrust_to_weight": 1.0 / quad.hover_thrust, "stand_target": stand_target,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
     try:
@@ -117,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the result here")
     ap.add_argument("--no-tilt-guard", action="store_true",
                     help="do not keep the training vehicle's tilt limit in the bridge (deploy/envelope.py)")
+    ap.add_argument("--disarm-on-crash", action="store_true",
+                    help="force-disarm ArduCopter at a collision (deploy.mine_json --disarm-on-crash; default: the "
+                         "stand catches it armed, so every episode starts from the same firmware state)")
     ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe's maximum thrust over its weight (default: %(default)s; the training vehicle "
                          "has 2, with no limit on its attitude authority); MOT_THST_HOVER is set to match")
@@ -131,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
         return 2
     out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
-              tilt_guard=not args.no_tilt_guard, quad=airframe(args.thrust_to_weight))
+              tilt_guard=not args.no_tilt_guard, quad=airframe(args.thrust_to_weight),
+              disarm_on_crash=args.disarm_on_crash)
     if args.json:
         out["command"] = "python -m deploy.fly_ardupilot " + " ".join(sys.argv[1:] if argv is None else argv)
         Path(args.json).write_text(json.dumps(out, indent=2))

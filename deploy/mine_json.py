@@ -28,8 +28,12 @@ yaw = yaw_k); the bridge maps ArduPilot's local frame back into the mine's with 
 
 Start: when ArduCopter's HEARTBEAT (on ``--autopilot``) shows it armed in GUIDED_NOGPS (and, at
 stage 2, the UGV armed in OFFBOARD) and its motors lift the vehicle's weight (it spools up over
-MOT_SPOOL_TIME first; the bridge sends hover thrust until the start), the stand lets go. A collision force-disarms ArduCopter
-(COMMAND_LONG ARM_DISARM 0, 21196), as deploy.sitl disarms a crashed vehicle.
+MOT_SPOOL_TIME first; the bridge sends hover thrust until the start), the stand lets go. A collision
+ends the episode and the stand catches the UAV, which stays armed, as after an arrival: every
+episode after the first then starts from the same firmware state (armed, flying). Disarming a
+crashed UAV (``--disarm-on-crash``: COMMAND_LONG ARM_DISARM 0, 21196, as deploy.sitl does) made
+the next episode start from a fresh arming, and on original that start failed far more often
+(docs/deploy.md, "The reset glitch").
 
 The UGV (stage 2) stays deploy.sitl's PX4-style rover (``deploy.vehicle.Vehicle``) on ``--ugv``:
 the issue is the flight stack; the rover's setpoints are body velocities that a rover firmware
@@ -136,8 +140,9 @@ class ExternalDynamics:
 class MineJSONWorld:
     def __init__(self, env: EnvConfig | str, seed: int, autopilot: str, sensors: str, episodes: int | None = None,
                  stage: int = 1, ugv: str | None = None, port: int = 9002, quad: QuadParams | None = None,
-                 quiet: bool = False, trace: str | None = None) -> None:
+                 quiet: bool = False, trace: str | None = None, disarm_on_crash: bool = False) -> None:
         """``env``: the world's `EnvConfig` (a layout name means that layout, fixed)."""
+        self.disarm_on_crash = disarm_on_crash
         if stage == 2 and ugv is None:
             raise ValueError("--stage 2 needs --ugv (the UGV stays deploy.sitl's rover)")
         self.env_config = env if isinstance(env, EnvConfig) else EnvConfig(layout=env).validate()
@@ -281,7 +286,8 @@ class MineJSONWorld:
                 outcome = agent_outcome(env, a)
                 if outcome is AgentOutcome.COLLIDED:
                     if a == "uav":
-                        self._disarm_autopilot()
+                        if self.disarm_on_crash:
+                            self._disarm_autopilot()
                         self.uav_crashed = True
                     else:
                         self.ugv.crashed, self.ugv.armed = True, False
@@ -398,6 +404,9 @@ def main(argv: list[str] | None = None) -> int:
     ap_.add_argument("--json", default=None, help="write the summary here at exit")
     ap_.add_argument("--quiet", action="store_true")
     ap_.add_argument("--trace", default=None, help="write the UAV's state per tick (JSON lines) here")
+    ap_.add_argument("--disarm-on-crash", action="store_true",
+                     help="force-disarm ArduCopter when the UAV collides (default: the stand catches it armed, "
+                          "so every episode starts from the same firmware state)")
     ap_.add_argument("--hover-thrust", type=float, default=QuadParams.hover_thrust,
                      help="the body's hover thrust fraction: its maximum thrust is m g / this (default: %(default)s, "
                           "the training vehicle's); set MOT_THST_HOVER to the same")
@@ -409,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--hover-thrust must be in 0.05..0.9, got {args.hover_thrust}")
         world = MineJSONWorld(env_from_arguments(args), args.seed, args.autopilot, args.sensors, args.episodes, args.stage,
                               args.ugv, args.port, quad=QuadParams(hover_thrust=args.hover_thrust), quiet=args.quiet,
-                              trace=args.trace)
+                              trace=args.trace, disarm_on_crash=args.disarm_on_crash)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -66,10 +66,10 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
                   params: dict[str, float] | None = None,
-                  thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT) -> dict:
+                  thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT, disarm_on_crash: bool = False) -> dict:
     from deploy.fly_ardupilot import airframe, fly
     o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params,
-            quad=airframe(thrust_to_weight))
+            quad=airframe(thrust_to_weight), disarm_on_crash=disarm_on_crash)
     return flight_entry(o, params)
 
 
@@ -79,23 +79,26 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
     return {"episodes": w.get("episodes"), "success_rate": w.get("success_rate"), "ci95": w.get("ci95"),
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
             "wall_s": o["wall_s"], "speedup": o["speedup"], "firmware_params": params or {},
-            "thrust_to_weight": o["thrust_to_weight"],
+            "thrust_to_weight": o["thrust_to_weight"], "disarm_on_crash": o.get("disarm_on_crash", True),
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
 VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
-                  "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)"}
+                  "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
+                  "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)"}
 
 
-def variant_key(firmware_params: list[str], thrust_to_weight: float) -> str:
-    """Where an ArduCopter run's result goes: the default airframe and firmware ("ardupilot"), or a
-    variant of either (its own table column)."""
+def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False) -> str:
+    """Where an ArduCopter run's result goes: the default airframe, firmware and harness ("ardupilot"),
+    or a variant of any (its own table column)."""
     key = "ardupilot"
     if thrust_to_weight != DEFAULT_THRUST_TO_WEIGHT:
         key += f"-tw{thrust_to_weight:g}"
     if firmware_params:
         key += "-tuned"
+    if disarm_on_crash:
+        key += "-disarm"
     return key
 
 
@@ -162,6 +165,9 @@ def main() -> int:
     ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe (deploy.fly_ardupilot --thrust-to-weight; default: %(default)s, its default); "
                          "results of another go under 'ardupilot-twN'")
+    ap.add_argument("--disarm-on-crash", action="store_true",
+                    help="the ardupilot runner force-disarms a crashed UAV (deploy.fly_ardupilot --disarm-on-crash); "
+                         "results go under 'ardupilot-disarm'")
     ap.add_argument("--add-flight", nargs=2, action="append", default=[], metavar=("MODEL/LAYOUT", "FLIGHT_JSON"),
                     help="record a flight made with python -m deploy.fly_ardupilot --json (its default firmware "
                          "parameters) as that model and layout's ArduCopter result, instead of flying again")
@@ -184,7 +190,7 @@ def main() -> int:
             ap.error(f"--add-flight {key}: {flight} flew layout {o.get('layout')!r}")
         r = flight_entry(o)
         r["seed"], r["runner_wall_s"], r["command"] = o["seed"], o["wall_s"], o.get("command")
-        data["runs"].setdefault(key, {})[variant_key([], r["thrust_to_weight"])] = r
+        data["runs"].setdefault(key, {})[variant_key([], r["thrust_to_weight"], r["disarm_on_crash"])] = r
     if args.add_flight:
         args.models = []
     for model in args.models:
@@ -202,9 +208,10 @@ def main() -> int:
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
                     r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
-                                      args.thrust_to_weight)
+                                      args.thrust_to_weight, args.disarm_on_crash)
                 r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
-                entry[variant_key(args.firmware_param, args.thrust_to_weight) if runner == "ardupilot" else runner] = r
+                entry[variant_key(args.firmware_param, args.thrust_to_weight, args.disarm_on_crash)
+                      if runner == "ardupilot" else runner] = r
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 out.parent.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps(data, indent=2))

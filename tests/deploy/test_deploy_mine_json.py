@@ -191,3 +191,28 @@ def test_the_stand_brakes_a_moving_body_with_the_imu_feeling_it() -> None:
     assert frames == pytest.approx(math.sqrt(4 ** 2 + 1 + 0.3 ** 2) / 10.0 / dt, abs=1)
     assert q.x - x0 == pytest.approx(17.09 / (2 * 10.0) * 4.0 / math.sqrt(17.09), rel=0.01)  # v^2 / 2a, along v
     assert q.catch(dt) and _world_accel(q) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)  # at rest: gravity's reaction
+
+
+@pytest.mark.parametrize("disarm_on_crash, disarms", [(False, 0), (True, 1)])
+def test_a_crash_leaves_arducopter_armed_unless_asked(disarm_on_crash, disarms) -> None:
+    """Each episode after a crash started from a fresh arming when the world disarmed the crashed
+    UAV, and on original those starts failed in runs (P(fail | previous failed) 0.73 against 0.12
+    after an arrival). By default the stand catches the UAV armed, as after an arrival."""
+    from deploy.link import free_udp_ports
+    from deploy.mine_json import MineJSONWorld
+    p_ap, p_sensors, p_json = free_udp_ports(3)
+    world = MineJSONWorld("original", 0, f"udpin:127.0.0.1:{p_ap}", f"udpout:127.0.0.1:{p_sensors}", port=p_json,
+                          quiet=True, disarm_on_crash=disarm_on_crash)
+    sent = []
+    world._disarm_autopilot = lambda: sent.append("disarm")
+    try:
+        world._reset()
+        world.state = "running"
+        q = world.quad
+        q.x, q.y = 10.0, 10.0  # inside the tunnel wall
+        world._tick()
+        assert world.env.outcome["uav"]["collided"] and world.uav_crashed
+        assert sent.count("disarm") == disarms
+        assert world.state == "ended"
+    finally:
+        world.close()
