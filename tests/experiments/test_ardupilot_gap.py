@@ -1,0 +1,27 @@
+"""experiments.ardupilot_gap's bookkeeping: results merge into the file as it is, columns by variant."""
+from __future__ import annotations
+
+import json
+
+from experiments.ardupilot_gap import merge_result, table, variant_key
+
+
+def test_a_result_merges_into_what_another_run_wrote_meanwhile(tmp_path):
+    out = tmp_path / "ardupilot.json"
+    stale = merge_result(out, "m/original", "eval", {"success_rate": 1.0}, "first")
+    merge_result(out, "m/complex", "ardupilot", {"success_rate": 0.5}, "second")  # another invocation
+    merge_result(out, "m/original", "ardupilot", {"success_rate": 0.7}, stale["command"])
+    runs = json.loads(out.read_text())["runs"]
+    assert runs == {"m/original": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.7}},
+                    "m/complex": {"ardupilot": {"success_rate": 0.5}}}
+
+
+def test_each_harness_variant_has_its_own_column():
+    assert variant_key([], 4.0) == "ardupilot"
+    assert variant_key([], 4.0, disarm_on_crash=True) == "ardupilot-disarm"
+    assert variant_key(["ATC_RAT_RLL_P=0.2"], 2.0) == "ardupilot-tw2-tuned"
+    data = {"runs": {"m/original": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.7, "episodes": 50},
+                                    "ardupilot-disarm": {"success_rate": 0.2}}}}
+    text = table(data)
+    assert "| m | original | 50 | 100 % | - | 70 % | +30 points | 20 % | +80 points |" in text
+    assert "crashed UAV disarmed" in text.splitlines()[0]
