@@ -377,7 +377,8 @@ class FlightBridge:
             s = self.sides.get(event.agent)
             if s is not None:
                 self.episode_outcomes[event.agent] = event.outcome
-                if s.sending and event.outcome is AgentOutcome.ARRIVED:
+                if s.sending and (event.outcome is AgentOutcome.ARRIVED
+                                  or (s.profile is not None and s.profile.hold_after_any_end)):
                     self._request_mode(s, s.profile.hold_mode)
                 s.sending = False
         elif isinstance(event, EpisodeReady):

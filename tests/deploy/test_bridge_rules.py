@@ -1125,12 +1125,16 @@ def test_only_an_arrived_vehicle_is_held(bridge, outcome) -> None:
     assert commands(b, "uav") == [] and not b.sides["uav"].sending
 
 
-def test_ardupilot_arrival_holds_in_brake(bridge, clock) -> None:
+@pytest.mark.parametrize("outcome", list(AgentOutcome))
+def test_ardupilot_holds_in_brake_after_any_end(bridge, clock, outcome) -> None:
+    """Not only on arrival: after a crash ArduCopter would fly the last rates for 3 s against the
+    stand, its attitude target running away and its integrators winding up for the next start."""
     b = bridge
     ardu(b, clock)
     feed(b, "uav", encode_episode(EpisodeReady(0), 0))
-    feed(b, "uav", encode_episode(AgentDone("uav", AgentOutcome.ARRIVED), 0))
+    feed(b, "uav", encode_episode(AgentDone("uav", outcome), 0))
     assert commands(b, "uav") == [(px4.CMD_DO_SET_MODE, 1.0, float(ap.COPTER_BRAKE), 0.0)]
+    assert not b.sides["uav"].sending
 
 
 @pytest.mark.parametrize("name, value", [(b"ep_ready", -1), (b"ep_ok", -3), (b"uav_done", 9), (b"ugv_done", 0)])
