@@ -83,10 +83,12 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
 
 
-VARIANT_LABELS = {"ardupilot-tuned": "ArduCopter, rate loop tuned",
-                  "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
+# the columns after the default harness, in this order: each step of the harness back in time, then variants
+VARIANT_LABELS = {"ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed but not held in BRAKE",
+                  "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
-                  "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)"}
+                  "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
+                  "ardupilot-tuned": "ArduCopter, rate loop tuned"}
 
 
 def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False) -> str:
@@ -114,7 +116,8 @@ def merge_result(out: Path, key: str, column: str, result: dict, command: str) -
 
 
 def table(data: dict) -> str:
-    extra = sorted({k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")})
+    present = {k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")}
+    extra = [k for k in VARIANT_LABELS if k in present] + sorted(present - set(VARIANT_LABELS))
     head = (f"| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL "
             f"(T/W {DEFAULT_THRUST_TO_WEIGHT:g} airframe) | gap (eval - ArduCopter) |")
     for k in extra:
