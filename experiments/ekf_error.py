@@ -80,9 +80,20 @@ def episode_errors(workdir: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+def carry_over(successes: list[bool]) -> dict[str, float | None]:
+    """Failure rate after a failed and after a successful episode. Episodes of a fixed layout are
+    independent draws in the simulator; a large difference here is state the harness or the
+    firmware carries from one episode into the next."""
+    after = {True: [], False: []}
+    for prev, cur in zip(successes, successes[1:]):
+        after[prev].append(not cur)
+    rate = lambda xs: sum(xs) / len(xs) if xs else None  # noqa: E731
+    return {"fail_after_fail": rate(after[False]), "fail_after_success": rate(after[True])}
+
+
 def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     errs = sorted(r["max_position_error_m"] for r in rows)
-    return {"episodes": len(rows), "median_max_position_error_m": errs[len(errs) // 2] if errs else None,
+    return {**carry_over([bool(r["success"]) for r in rows]),"episodes": len(rows), "median_max_position_error_m": errs[len(errs) // 2] if errs else None,
             "worst_position_error_m": errs[-1] if errs else None,
             "episodes_over_0_5_m": sum(e > 0.5 for e in errs), "episodes_over_1_m": sum(e > 1.0 for e in errs),
             "worst_yaw_error_deg": max((r["max_yaw_error_deg"] for r in rows), default=None)}
@@ -107,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{s['episodes']} episodes: median of the per-episode worst {s['median_max_position_error_m']:.2f} m, "
           f"worst {s['worst_position_error_m']:.2f} m, {s['episodes_over_1_m']} over 1 m, "
           f"heading within {s['worst_yaw_error_deg']:.1f} deg")
+    if s["fail_after_fail"] is not None and s["fail_after_success"] is not None:
+        print(f"failure rate after a failed episode {s['fail_after_fail']:.2f}, after a success {s['fail_after_success']:.2f}")
     if args.json:
         Path(args.json).write_text(json.dumps({"workdir": str(args.workdir), "summary": s, "episodes": rows}, indent=2))
     return 0

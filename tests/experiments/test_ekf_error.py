@@ -33,3 +33,9 @@ def test_errors_are_taken_per_episode_while_it_runs(tmp_path, monkeypatch):
 def test_a_folder_without_a_log_is_a_clear_error(tmp_path, capsys):
     assert ekf_error.main([str(tmp_path)]) == 2
     assert "no sitl/logs/*.BIN" in capsys.readouterr().err
+
+
+def test_carry_over_tells_runs_of_failures_from_independent_ones():
+    runs = ekf_error.carry_over([True, False, False, False, True, True, True, True])
+    assert runs == {"fail_after_fail": pytest.approx(2 / 3), "fail_after_success": pytest.approx(1 / 4)}
+    assert ekf_error.carry_over([True]) == {"fail_after_fail": None, "fail_after_success": None}
