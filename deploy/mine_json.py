@@ -20,7 +20,8 @@ Position and attitude reach the bridge only from ArduPilot (its EKF, from SITL's
 baro, compass and IMU): this process never sends them.
 
 Episodes without restarting the firmware: between episodes the UAV is held, as on a stand
-(deploy.sitl does the same). At a reset the mine's new start pose is mapped to where the
+(deploy.sitl does the same); a UAV still moving when its episode ends is braked to rest at
+10 m/s² with the accelerometer reading it (``MotorQuad.catch``), so its GPS and IMU agree. At a reset the mine's new start pose is mapped to where the
 firmware last saw the vehicle: positions reported to SITL are ``R(yaw_k) * mine + offset_k``, so
 the EKF sees no jump in position or heading (a jump would read as a GPS glitch and a compass
 error). The transform is announced as LOCAL_POSITION_NED_SYSTEM_GLOBAL_OFFSET (x, y, z = offset,
