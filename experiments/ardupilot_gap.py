@@ -80,7 +80,8 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
             "results": [r["success"] for r in w.get("results", [])], "bridge_success_rate": o["bridge"]["success_rate"],
             "wall_s": o["wall_s"], "speedup": o["speedup"], "firmware_params": params or {},
             "thrust_to_weight": o["thrust_to_weight"], "disarm_on_crash": o.get("disarm_on_crash", True),
-            "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")}}
+            "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")},
+            "workdir": o.get("workdir")}
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
