@@ -69,12 +69,14 @@ class Profile:
     needs_setpoints_for_mode: bool      # PX4 refuses OFFBOARD without a live stream
     required: tuple[RequiredParam, ...] = ()
     streams: tuple[int, ...] = ()       # message ids to request (SET_MESSAGE_INTERVAL) at the control rate
-    # hold_mode after any end of the UAV's part, not only an arrival. ArduCopter keeps flying the
-    # last body rates for GUID_TIMEOUT (3 s) after the setpoints stop: against a vehicle held by
-    # the stand (or by a wall) its attitude target runs away (crash check: "AngErr=141>30") and the
-    # rate integrators wind up, so the next episode yawed out of control (docs/deploy.md, "The
-    # reset glitch"). PX4 falls back to HOLD by itself and deploy.sitl disarms a crashed UAV.
-    hold_after_any_end: bool = False
+    # After the UAV's part of an episode ends (arrival, crash, timeout), keep sending the stand's
+    # level attitude target at hover thrust until the next start, instead of stopping the setpoints
+    # (and asking hold_mode on arrival). ArduCopter keeps flying the last body rates for GUID_TIMEOUT
+    # (3 s) after the setpoints stop, and BRAKE tilts to stop a vehicle the stand already holds:
+    # either way its attitude target leaves the held pose and its integrators wind up (its crash
+    # check read "AngErr=141>30"), and the next episode starts from that state (docs/deploy.md, "The
+    # harness, not the policy"). PX4 falls back to HOLD by itself and deploy.sitl disarms a crash.
+    stand_after_end: bool = False
 
 
 def _px4_params(mode: int) -> tuple[float, float, float]:
@@ -93,7 +95,7 @@ _AP_STREAMS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 
 
 ARDUCOPTER = Profile(
     "ArduCopter", COPTER_GUIDED_NOGPS, COPTER_BRAKE, lambda m: COPTER_MODES.get(m, f"mode{m}"), _ap_params,
-    mode_before_arm=True, needs_setpoints_for_mode=False, hold_after_any_end=True,
+    mode_before_arm=True, needs_setpoints_for_mode=False, stand_after_end=True,
     required=(
         RequiredParam("GUID_OPTIONS", lambda v: int(v) & GUID_OPTIONS_THRUST_AS_THRUST != 0,
                       lambda v: float(int(v) | GUID_OPTIONS_THRUST_AS_THRUST),

@@ -118,6 +118,7 @@ class VehicleSide:
     telemetry: float | None = None    # wall time of the last telemetry item
     acted_tick: int = -1
     sending: bool = False             # streaming setpoints this episode
+    standing: bool = False            # its part ended: the stand's target until the next start (Profile.stand_after_end)
     offboard_done: bool = False       # OFFBOARD reached (or asked and accepted) this episode
     last_request: float = 0.0
     requested_mode: int | None = None  # the DO_SET_MODE awaiting its ACK
@@ -219,7 +220,7 @@ class FlightBridge:
     def _send_uav(self, tick: int, t_recv: float) -> None:
         side = self.sides["uav"]
         # (an autopilot not yet recognised from its HEARTBEAT gets the PX4 contract's rates)
-        level_hold = self.announced and not self.running and side.profile not in (None, PX4)
+        level_hold = self.announced and (not self.running or side.standing) and side.profile not in (None, PX4)
         a = self.uav_obs.attitude
         if level_hold:
             # ArduPilot flies what it gets at once (no OFFBOARD-style gate): until the episode
@@ -377,10 +378,12 @@ class FlightBridge:
             s = self.sides.get(event.agent)
             if s is not None:
                 self.episode_outcomes[event.agent] = event.outcome
-                if s.sending and (event.outcome is AgentOutcome.ARRIVED
-                                  or (s.profile is not None and s.profile.hold_after_any_end)):
-                    self._request_mode(s, s.profile.hold_mode)
-                s.sending = False
+                if s.sending and s.profile is not None and s.profile.stand_after_end:
+                    s.standing = True  # keeps sending: the stand's level target
+                else:
+                    if s.sending and event.outcome is AgentOutcome.ARRIVED:
+                        self._request_mode(s, s.profile.hold_mode)
+                    s.sending = False
         elif isinstance(event, EpisodeReady):
             k = event.index
             if self.episode == k:
@@ -390,6 +393,7 @@ class FlightBridge:
             self._reset_actions()
             for s in self.sides.values():
                 s.sending, s.offboard_done, s.last_request, s.setpoints_sent = True, False, 0.0, 0
+                s.standing = False
                 s.requested_mode = None
         elif isinstance(event, EpisodeStart):
             self.running = True
@@ -397,7 +401,7 @@ class FlightBridge:
             k = event.index
             self.running = False
             for s in self.sides.values():
-                s.sending = False
+                s.sending = s.standing  # a standing UAV keeps the stand's target until the next ready
             if not any(r["episode"] == k for r in self.results):
                 outcomes = {a: o.name.lower() for a, o in self.episode_outcomes.items()}
                 self.results.append({"episode": k, "success": event.success, "outcomes": outcomes})

@@ -535,6 +535,11 @@ def test_ardupilot_holds_level_at_hover_thrust_until_the_start(bridge) -> None:
     assert ms[2].thrust == pytest.approx(0.95) and ms[2].body_roll_rate == pytest.approx(0.9 * b.scales.max_roll_rate)
     # what was sent on the stand counts as no action
     np.testing.assert_array_equal(b.policies["uav"].seen[1][SLOT], [0.0] * 4)
+    feed(b, "uav", encode_episode(AgentDone("uav", AgentOutcome.COLLIDED), 0))
+    tick(b, "uav", 350)  # its part ended: back on the stand (level, hover thrust), no policy
+    m = sent(b, "uav", "SET_ATTITUDE_TARGET")[-1]
+    assert (m.time_boot_ms, m.type_mask) == (350, 0) and m.thrust == pytest.approx(b.scales.hover_thrust)
+    assert len(b.policies["uav"].seen) == 2
     feed(b, "uav", encode_episode(EpisodeReady(1), 0))
     tick(b, "uav", 400)
     assert b.uav_sent.tolist() == [0.0] * 4 and b.uav_sent.dtype == np.float32
@@ -1126,15 +1131,24 @@ def test_only_an_arrived_vehicle_is_held(bridge, outcome) -> None:
 
 
 @pytest.mark.parametrize("outcome", list(AgentOutcome))
-def test_ardupilot_holds_in_brake_after_any_end(bridge, clock, outcome) -> None:
-    """Not only on arrival: after a crash ArduCopter would fly the last rates for 3 s against the
-    stand, its attitude target running away and its integrators winding up for the next start."""
+def test_ardupilot_stands_after_any_end(bridge, clock, outcome) -> None:
+    """After the UAV's part ends, whatever the outcome, ArduCopter gets the stand's level target at
+    hover thrust until the next start: stopping the setpoints left it flying the last rates for 3 s
+    against the stand, and BRAKE tilted to stop a vehicle already held; either wound up its
+    integrators for the next start. No mode change."""
     b = bridge
     ardu(b, clock)
     feed(b, "uav", encode_episode(EpisodeReady(0), 0))
+    feed(b, "uav", encode_episode(EpisodeStart(0), 0))
+    assert b.running
     feed(b, "uav", encode_episode(AgentDone("uav", outcome), 0))
-    assert commands(b, "uav") == [(px4.CMD_DO_SET_MODE, 1.0, float(ap.COPTER_BRAKE), 0.0)]
-    assert not b.sides["uav"].sending
+    assert commands(b, "uav") == []
+    side = b.sides["uav"]
+    assert side.sending and side.standing
+    feed(b, "uav", encode_episode(EpisodeEnd(0, outcome is AgentOutcome.ARRIVED), 0))
+    assert side.sending  # still on the stand until the next ready
+    feed(b, "uav", encode_episode(EpisodeReady(1), 0))
+    assert side.sending and not side.standing
 
 
 @pytest.mark.parametrize("name, value", [(b"ep_ready", -1), (b"ep_ok", -3), (b"uav_done", 9), (b"ugv_done", 0)])
