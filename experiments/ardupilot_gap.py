@@ -85,7 +85,8 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
-VARIANT_LABELS = {"ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed but not held in BRAKE",
+VARIANT_LABELS = {"ardupilot-brake": "ArduCopter, stand braked, crashed UAV armed, BRAKE after any end",
+                  "ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed, setpoints stopped at the end",
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
