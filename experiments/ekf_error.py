@@ -72,6 +72,9 @@ def episode_errors(workdir: str | Path) -> list[dict[str, Any]]:
     logs = sorted((work / "sitl" / "logs").glob("*.BIN"))
     if not logs:
         raise FileNotFoundError(f"{work}: no sitl/logs/*.BIN (a deploy.fly_ardupilot --workdir?)")
+    if len(logs) > 1:  # SITL rebooted (deploy.fly_ardupilot reboots a stuck one): its clock restarted
+        print(f"note: {len(logs)} logs in {work / 'sitl' / 'logs'} (SITL rebooted); only the episodes of the last "
+              f"one, {logs[-1].name}, are read", file=sys.stderr)
     truth, est = read_log(logs[-1])
     tt = [s[0] for s in truth]
     spans: dict[int, list[float]] = {}
