@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -150,6 +151,9 @@ def rate_table(paths: list[str]) -> str:
     rows = ["| physics | firmware settings | steps | delay to 10 % | t63 | rise 10-90 % | overshoot | fit: delay + tau |",
             "|---|---|---|---|---|---|---|---|"]
     u = None
+
+    def ms(v: float) -> str:
+        return "not reached" if math.isnan(v) else f"{v * 1e3:.0f} ms"
     for p in paths:
         d = json.loads(Path(p).read_text())
         m, u = d["mean"], d["uav_py"]
@@ -157,8 +161,8 @@ def rate_table(paths: list[str]) -> str:
         physics = d["physics"] if d["physics"] != "json" else f"json, T/W {d.get('thrust_to_weight') or 2:g}"
         if d.get("axis", "roll") != "roll":
             physics += f", {d['axis']} axis"
-        rows.append(f"| {physics} | {params} | {len(d['steps'])} | {m['delay_10pct_s'] * 1e3:.0f} ms | "
-                    f"{m['t63_s'] * 1e3:.0f} ms | {m['rise_10_90_s'] * 1e3:.0f} ms | {m['overshoot']:+.0%} | "
+        rows.append(f"| {physics} | {params} | {len(d['steps'])} | {ms(m['delay_10pct_s'])} | "
+                    f"{ms(m['t63_s'])} | {ms(m['rise_10_90_s'])} | {m['overshoot']:+.0%} | "
                     f"{m['fit_delay_s'] * 1e3:.0f} + {m['fit_tau_s'] * 1e3:.0f} ms |")
     if u:
         rows.append(f"| minesar/sim/uav.py | first-order lag | - | {u['delay_10pct_s'] * 1e3:.0f} ms | "
