@@ -91,7 +91,7 @@ VARIANT_LABELS = {"ardupilot-brake": "ArduCopter, stand braked, crashed UAV arme
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
-                  "ardupilot-tuned": "ArduCopter, rate loop tuned"}
+                  "ardupilot-tuned": "ArduCopter, firmware rate loop tuned (its firmware_params in the JSON)"}
 
 
 def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False) -> str:
