@@ -57,7 +57,7 @@ class AgentOutcome(IntEnum):
     """How one agent's part of an episode ended (the value of ``uav_done`` / ``ugv_done``)."""
 
     ARRIVED = 1   # within theta_1 of the victim (the UAV then holds over it)
-    COLLIDED = 2  # hit a wall, rock, the floor or the roof (the vehicle is disarmed)
+    COLLIDED = 2  # hit a wall, rock, the floor or the roof (deploy.sitl disarms it; deploy.mine_json's stand catches it armed)
     TIMEOUT = 3   # the episode's time limit passed
     CUT = 4       # ended by the other agent (the UGV when the UAV it follows collided)
 
