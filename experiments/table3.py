@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.table3_protocol import COUNTERPART, METHODS, WORLDS, parse_run_name
+from minesar.stats import wilson_interval
 
 
 BEGIN, END = "<!-- table3:begin -->", "<!-- table3:end -->"
@@ -288,9 +289,19 @@ def recipe_cells(recipe: list[dict], variant: str, worlds: list[str]) -> list[st
             if w != "original":
                 out.append("—")
                 continue
-            vals = [(r["seed"], float(r["final"][lay]["success_rate"]), tuple(r["final"][lay]["ci95"])) for r in rs]
+            vals = [(r["seed"], *_task_success(r, lay)) for r in rs]
             out.append(fmt(Cell(sorted(vals))))
     return out
+
+
+def _task_success(run: dict, layout: str) -> tuple[float, tuple[float, float]]:
+    """(rate, 95 % interval) of the task, the UGV reaching the victim. A run never promoted has no
+    UGV policy: minesar.eval then reports the UAV's arrival, which is not this table's measure, so
+    it counts as 0 of its episodes."""
+    f = run["final"][layout]
+    if run.get("stage") == 1:
+        return 0.0, wilson_interval(0, int(f["episodes"]))
+    return float(f["success_rate"]), tuple(f["ci95"])
 
 
 def load_recipe(folder: Path) -> list[dict]:

@@ -173,3 +173,13 @@ def test_committed_table3_is_what_the_generator_makes_of_the_committed_json():
     i, j = readme.index(table3.BEGIN), readme.index(table3.END) + len(table3.END)
     assert readme[i:j] == table3.readme_block(res, table3.load_recipe(root / "docs" / "results" / "recipe"))
     assert (root / "docs" / "results" / "table3" / "table3.md").read_text() == table3.table3_markdown(res, "docs/results/table3")
+
+
+def test_a_recipe_run_never_promoted_counts_no_task_success():
+    """Its minesar.eval figure is the UAV's arrival (a stage-1 checkpoint has no UGV policy)."""
+    from experiments.table3 import recipe_cells
+    final = {lay: {"success_rate": 0.475, "ci95": [0.44, 0.51], "episodes": 1000} for lay in ("original", "complex")}
+    runs = [{"variant": "no-icm", "seed": 0, "stage": 1, "final": final},
+            {"variant": "no-icm", "seed": 1, "stage": 2, "final": final}]
+    cells = recipe_cells(runs, "no-icm", ["original"])
+    assert cells[0].startswith("**23.8%** (0.0–47.5), n=2")
