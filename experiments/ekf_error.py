@@ -26,25 +26,25 @@ def _wrap_deg(a: float) -> float:
 
 
 PID_AXES = ("PIDR", "PIDP", "PIDY")
-_integrators: dict[str, list[tuple[float, float]]] = {}
 
 
-def read_log(path: Path) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, float, float, float]]]:
-    """(truth, estimate): (time s, north m, east m, yaw deg) from a DataFlash log; the rate
-    integrators (time s, I) per axis go to ``integrators()``."""
+def read_log(path: Path) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, float, float, float]],
+                                  dict[str, list[tuple[float, float]]]]:
+    """(truth, estimate, integrators) from a DataFlash log: (time s, north m, east m, yaw deg) for
+    the first two, (time s, I) per rate-controller axis for the last."""
     from pymavlink import DFReader
     log = DFReader.DFReader_binary(str(path), zero_time_base=True)
     truth_pos: list[tuple[float, float, float]] = []
     truth_yaw: list[tuple[float, float]] = []
     est: list[tuple[float, float, float, float]] = []
-    _integrators.clear()
+    integrators: dict[str, list[tuple[float, float]]] = {}
     while True:
         m = log.recv_match(type=["XKF1", "SIM2", "SIM", *PID_AXES])
         if m is None:
             break
         t, kind = m.TimeUS / 1e6, m.get_type()
         if kind in PID_AXES:
-            _integrators.setdefault(kind, []).append((t, m.I))
+            integrators.setdefault(kind, []).append((t, m.I))
         elif kind == "SIM2":
             truth_pos.append((t, m.PN, m.PE))
         elif kind == "SIM":
@@ -58,7 +58,7 @@ def read_log(path: Path) -> tuple[list[tuple[float, float, float, float]], list[
     for t, n, e in truth_pos:
         i = min(bisect.bisect_left(yt, t), len(yt) - 1)
         truth.append((t, n, e, truth_yaw[i][1]))
-    return truth, est
+    return truth, est, integrators
 
 
 def _before(series: list[tuple[float, float]], t: float) -> float | None:
@@ -75,7 +75,7 @@ def episode_errors(workdir: str | Path) -> list[dict[str, Any]]:
     if len(logs) > 1:  # SITL rebooted (deploy.fly_ardupilot reboots a stuck one): its clock restarted
         print(f"note: {len(logs)} logs in {work / 'sitl' / 'logs'} (SITL rebooted); only the episodes of the last "
               f"one, {logs[-1].name}, are read", file=sys.stderr)
-    truth, est = read_log(logs[-1])
+    truth, est, integrators = read_log(logs[-1])
     tt = [s[0] for s in truth]
     spans: dict[int, list[float]] = {}
     with open(work / "trace.jsonl") as f:
@@ -95,7 +95,7 @@ def episode_errors(workdir: str | Path) -> list[dict[str, Any]]:
         if pos:
             out.append({"episode": ep, "success": results.get(ep, {}).get("success"),
                         "max_position_error_m": max(pos), "max_yaw_error_deg": max(yaw), "samples": len(pos),
-                        "rate_i_at_start": {a: _before(s, t0) for a, s in _integrators.items()}})
+                        "rate_i_at_start": {a: _before(s, t0) for a, s in integrators.items()}})
     return out
 
 

@@ -19,7 +19,7 @@ def test_errors_are_taken_per_episode_while_it_runs(tmp_path, monkeypatch):
     # episode 0 (0.0-1.4 s): 0.3 m east, heading -179 (2 deg off across the wrap); between
     # episodes (1.5-1.9 s) 50 m off, which must not count; episode 1 (2.0-3.4 s): 3 m north, 4 m east
     est = [(t / 100, *((0.0, 0.3) if t < 150 else (50.0, 0.0) if t < 200 else (3.0, 4.0)), -179.0) for t in range(400)]
-    monkeypatch.setattr(ekf_error, "read_log", lambda path: (truth, est))
+    monkeypatch.setattr(ekf_error, "read_log", lambda path: (truth, est, {}))
     rows = ekf_error.episode_errors(tmp_path)
     assert [r["episode"] for r in rows] == [0, 1]
     assert rows[0]["max_position_error_m"] == pytest.approx(0.3)
