@@ -1,7 +1,7 @@
 """Fly an exported policy through ArduCopter SITL (the real firmware) in the mine.
 
     python -m deploy.fly_ardupilot --policy DIR --layout original --episodes 50 [--seed 0] \
-        [--speedup 5] [--json OUT] [--workdir DIR]
+        [--speedup 5] [--json OUT] [--workdir DIR] [--restart-per-episode]
 
 Three processes, all on 127.0.0.1: ``deploy.mine_json`` (the mine as ArduPilot's JSON physics
 backend, mine sensors and episode announcements on a MAVLink link of their own), ArduCopter SITL
@@ -10,6 +10,11 @@ bridge (``deploy.bridge.FlightBridge`` with ``uav_sensors``), which finds ArduCo
 HEARTBEAT, sets GUID_OPTIONS / ATC_ANGLE_BOOST itself and flies GUIDED_NOGPS. Stage 1 (the UAV):
 the UGV would stay deploy.sitl's rover (docs/deploy.md, "ArduPilot").
 Needs scripts/build_ardupilot.sh to have run (exit 2 with the reason otherwise).
+
+``--restart-per-episode`` flies every episode as a flight of its own: the three processes start
+fresh for episode k (mine seed SEED+k, the world at the start pose, the firmware booted, armed
+and flown once), as a real vehicle flies one search per takeoff. Nothing of an earlier episode
+(firmware state, the stand, the EKF) reaches a later one; it costs a boot per episode.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from typing import Any
 from deploy import ardupilot
 from deploy.link import free_udp_ports
 from deploy.quad import QuadParams
+from minesar.stats import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 # ArduCopter settings for the mine (besides the motor conventions of deploy.quad): no fence, no
@@ -95,6 +101,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         sitl.stop()
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
+                           "restart_per_episode": False,
                            "tilt_guard": tilt_guard, "disarm_on_crash": disarm_on_crash,
                            "thrust_to_weight": 1.0 / quad.hover_thrust, "stand_target": stand_target,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
@@ -103,6 +110,63 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
     except (OSError, ValueError):
         out["world"] = None
     return out
+
+
+def fly_fresh(policy: str | Path, layout: str, episodes: int, seed: int = 0, workdir: str | Path | None = None,
+              log=print, **kw: Any) -> dict[str, Any]:
+    """``fly`` once per episode: episode k is a one-episode flight on mine seed ``seed + k`` with
+    its own SITL, world and bridge (logs in WORKDIR/epKKK). Returns ``fly``'s shape, the
+    episodes numbered 0..episodes-1 as one flight of them would be."""
+    work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-fresh-"))
+    t0 = time.monotonic()
+    flights = []
+    for k in range(episodes):
+        try:
+            o = fly(policy, layout, 1, seed + k, workdir=work / f"ep{k:03d}", log=lambda s: None, **kw)
+        except Exception as e:  # a boot that failed (ports, connect timeout) is the harness's: once more
+            log(f"[fresh] episode {k}: the flight failed to run ({e}); once more")
+            o = fly(policy, layout, 1, seed + k, workdir=work / f"ep{k:03d}-retry", log=lambda s: None, **kw)
+        flights.append(o)
+        won = bool(((o["world"] or {}).get("results") or [{}])[0].get("success"))
+        wins = sum(bool(((f["world"] or {}).get("results") or [{}])[0].get("success")) for f in flights)
+        log(f"[fresh] episode {k} (seed {seed + k}): {'success' if won else 'failure'} | "
+            f"{wins}/{len(flights)} in {time.monotonic() - t0:.0f} s")
+    return merge_flights(flights, work, time.monotonic() - t0)
+
+
+def merge_flights(flights: list[dict[str, Any]], workdir: Path, wall_s: float) -> dict[str, Any]:
+    """One-episode flights (``fly_fresh``) as one flight's result: episode k is flight k's only
+    episode; a flight whose world wrote no result (it never started) counts as a failed episode."""
+    results: list[dict[str, Any]] = []
+    bridge_results: list[dict[str, Any]] = []
+    for k, f in enumerate(flights):
+        w = (f["world"] or {}).get("results") or [{"episode": 0, "seed": f["seed"], "success": False,
+                                                   "uav_arrived": False, "collided": False, "timeout": False,
+                                                   "not_flown": True}]
+        results.append({**w[0], "episode": k})
+        bridge_results += [{**r, "episode": k} for r in f["bridge"].get("results", [])[:1]]
+    n, wins = len(results), sum(bool(r["success"]) for r in results)
+    bridge_wins = sum(bool(r.get("success")) for r in bridge_results)
+    lo, hi = wilson_interval(wins, n)
+    first = flights[0] if flights else {}
+    w0 = first.get("world") or {}
+    counts: dict[str, int] = {}
+    for f in flights:
+        for c, v in ((f["world"] or {}).get("counts") or {}).items():
+            counts[c] = counts.get(c, 0) + v
+    world = {"layout": w0.get("layout"), "env": w0.get("env"), "stage": w0.get("stage"), "seed": first.get("seed"),
+             "episodes": n, "success_rate": wins / n if n else None, "ci95": [lo, hi],
+             "uav_arrival_rate": sum(bool(r.get("uav_arrived")) for r in results) / n if n else None,
+             "counts": counts, "physics_time_s": sum((f["world"] or {}).get("physics_time_s", 0.0) for f in flights),
+             "results": results}
+    bl, bh = wilson_interval(bridge_wins, len(bridge_results))
+    bridge = {"episodes": len(bridge_results), "successes": bridge_wins,
+              "success_rate": bridge_wins / len(bridge_results) if bridge_results else None, "ci95": [bl, bh],
+              "results": bridge_results,
+              "autopilot_reboots": {"uav": sum(f["bridge"].get("autopilot_reboots", {}).get("uav", 0) for f in flights)}}
+    keep = ("layout", "speedup", "tilt_guard", "disarm_on_crash", "thrust_to_weight", "stand_target")
+    return {**{k: first.get(k) for k in keep}, "seed": first.get("seed"), "episodes": n, "restart_per_episode": True,
+            "wall_s": wall_s, "bridge": bridge, "world": world, "workdir": str(workdir)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe's maximum thrust over its weight (default: %(default)s; the training vehicle "
                          "has 2, with no limit on its attitude authority); MOT_THST_HOVER is set to match")
+    ap.add_argument("--restart-per-episode", action="store_true",
+                    help="fly each episode as a flight of its own: SITL, world and bridge start fresh for every "
+                         "episode (a boot per episode); nothing carries over from one episode to the next")
     args = ap.parse_args(argv)
     if ardupilot.binary() is None:
         print(f"error: {ardupilot.why_absent()}", file=sys.stderr)
@@ -134,9 +201,12 @@ def main(argv: list[str] | None = None) -> int:
     if not 1.2 <= args.thrust_to_weight <= 10:
         print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
         return 2
-    out = fly(args.policy, args.layout, args.episodes, args.seed, args.speedup, args.workdir, args.instance,
-              tilt_guard=not args.no_tilt_guard, quad=airframe(args.thrust_to_weight),
-              disarm_on_crash=args.disarm_on_crash)
+    kw = dict(speedup=args.speedup, instance=args.instance, tilt_guard=not args.no_tilt_guard,
+              quad=airframe(args.thrust_to_weight), disarm_on_crash=args.disarm_on_crash)
+    if args.restart_per_episode:
+        out = fly_fresh(args.policy, args.layout, args.episodes, args.seed, args.workdir, **kw)
+    else:
+        out = fly(args.policy, args.layout, args.episodes, args.seed, workdir=args.workdir, **kw)
     if args.json:
         out["command"] = "python -m deploy.fly_ardupilot " + " ".join(sys.argv[1:] if argv is None else argv)
         Path(args.json).write_text(json.dumps(out, indent=2))

@@ -67,10 +67,14 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
                   params: dict[str, float] | None = None,
-                  thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT, disarm_on_crash: bool = False) -> dict:
-    from deploy.fly_ardupilot import airframe, fly
-    o = fly(policy, layout, episodes, seed, speedup, log=lambda s: None, extra_params=params,
-            quad=airframe(thrust_to_weight), disarm_on_crash=disarm_on_crash)
+                  thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT, disarm_on_crash: bool = False,
+                  restart_per_episode: bool = False) -> dict:
+    from deploy.fly_ardupilot import airframe, fly, fly_fresh
+    kw = dict(speedup=speedup, extra_params=params, quad=airframe(thrust_to_weight), disarm_on_crash=disarm_on_crash)
+    if restart_per_episode:
+        o = fly_fresh(policy, layout, episodes, seed, log=lambda s: print(s, flush=True), **kw)
+    else:
+        o = fly(policy, layout, episodes, seed, log=lambda s: None, **kw)
     return flight_entry(o, params)
 
 
@@ -82,7 +86,7 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
             "wall_s": o["wall_s"], "speedup": o["speedup"], "firmware_params": params or {},
             "thrust_to_weight": o["thrust_to_weight"], "disarm_on_crash": o.get("disarm_on_crash", True),
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")},
-            "workdir": o.get("workdir")}
+            "restart_per_episode": bool(o.get("restart_per_episode")), "workdir": o.get("workdir")}
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
@@ -91,10 +95,13 @@ VARIANT_LABELS = {"ardupilot-brake": "ArduCopter, stand braked, crashed UAV arme
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
-                  "ardupilot-tuned": "ArduCopter, firmware rate loop tuned (its firmware_params in the JSON)"}
+                  "ardupilot-tuned": "ArduCopter, firmware rate loop tuned (its firmware_params in the JSON)",
+                  "ardupilot-fresh": "ArduCopter, one flight per episode (SITL booted for each)",
+                  "ardupilot-tuned-fresh": "ArduCopter, one flight per episode, firmware rate loop tuned"}
 
 
-def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False) -> str:
+def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False,
+                restart_per_episode: bool = False) -> str:
     """Where an ArduCopter run's result goes: the default airframe, firmware and harness ("ardupilot"),
     or a variant of any (its own table column)."""
     key = "ardupilot"
@@ -104,6 +111,8 @@ def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_c
         key += "-tuned"
     if disarm_on_crash:
         key += "-disarm"
+    if restart_per_episode:
+        key += "-fresh"
     return key
 
 
@@ -188,6 +197,9 @@ def main() -> int:
     ap.add_argument("--disarm-on-crash", action="store_true",
                     help="the ardupilot runner force-disarms a crashed UAV (deploy.fly_ardupilot --disarm-on-crash); "
                          "results go under 'ardupilot-disarm'")
+    ap.add_argument("--restart-per-episode", action="store_true",
+                    help="the ardupilot runner flies each episode as a flight of its own (deploy.fly_ardupilot "
+                         "--restart-per-episode); results go under 'ardupilot-fresh'")
     ap.add_argument("--add-flight", nargs=2, action="append", default=[], metavar=("MODEL/LAYOUT", "FLIGHT_JSON"),
                     help="record a flight made with python -m deploy.fly_ardupilot --json (its default firmware "
                          "parameters) as that model and layout's ArduCopter result, instead of flying again")
@@ -210,7 +222,9 @@ def main() -> int:
             ap.error(f"--add-flight {key}: {flight} flew layout {o.get('layout')!r}")
         r = flight_entry(o)
         r["seed"], r["runner_wall_s"], r["command"] = o["seed"], o["wall_s"], o.get("command")
-        data = merge_result(out, key, variant_key([], r["thrust_to_weight"], r["disarm_on_crash"]), r, data["command"])
+        column = variant_key(sorted(r["firmware_params"]), r["thrust_to_weight"], r["disarm_on_crash"],
+                             r["restart_per_episode"])
+        data = merge_result(out, key, column, r, data["command"])
     if args.add_flight:
         args.models = []
     for model in args.models:
@@ -227,9 +241,10 @@ def main() -> int:
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
                     r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
-                                      args.thrust_to_weight, args.disarm_on_crash)
+                                      args.thrust_to_weight, args.disarm_on_crash, args.restart_per_episode)
                 r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
-                column = variant_key(args.firmware_param, args.thrust_to_weight, args.disarm_on_crash) \
+                column = variant_key(args.firmware_param, args.thrust_to_weight, args.disarm_on_crash,
+                                     args.restart_per_episode) \
                     if runner == "ardupilot" else runner
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 data = merge_result(out, key, column, r, data["command"])
