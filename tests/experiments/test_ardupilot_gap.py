@@ -25,3 +25,11 @@ def test_each_harness_variant_has_its_own_column():
     text = table(data)
     assert "| m | original | 50 | 100 % | - | 70 % | +30 points | 20 % | +80 points |" in text
     assert "crashed UAV disarmed" in text.splitlines()[0]
+
+
+def test_one_flight_per_episode_is_a_column_of_its_own():
+    assert variant_key([], 4.0, restart_per_episode=True) == "ardupilot-fresh"
+    assert variant_key(["ATC_RAT_YAW_P=0.6"], 4.0, restart_per_episode=True) == "ardupilot-tuned-fresh"
+    text = table({"runs": {"m/original": {"eval": {"success_rate": 1.0},
+                                          "ardupilot-fresh": {"success_rate": 0.9, "episodes": 50}}}})
+    assert "one flight per episode" in text.splitlines()[0] and "| 90 % | +10 points |" in text
