@@ -53,7 +53,7 @@ from minesar.mavlink.ids import (AUTOPILOT_COMPONENT, BRIDGE_COMPONENT, BRIDGE_S
 from minesar.mavlink.ugv_setpoint import UGVSetpoint, encode_ugv_setpoint
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
-from minesar.rotation import yaw_rad
+from minesar.rotation import same_hemisphere, yaw_rad
 from minesar.stats import percentile, wilson_interval
 
 M = mavlink2
@@ -182,6 +182,7 @@ class FlightBridge:
         self.tlog = TlogWriter(tlog) if tlog else None
         self.log = log
         self.running = False          # the world is stepping (prev actions advance with ticks)
+        self._uav_q_last: tuple[float, float, float, float] | None = None  # _training_sign's reference
         self.announced = False        # the vehicle speaks the SITL's episode protocol
         self.episode: int | None = None
         self.episode_outcomes: dict[str, AgentOutcome] = {}  # this episode's agents that are done
@@ -327,6 +328,8 @@ class FlightBridge:
                 return
             if side.frame_offset is not None:
                 item = _to_mine(item, side.frame_offset)
+            if isinstance(item, AttitudeQuaternion) and side.name == "uav":
+                item = self._training_sign(item)
             side.telemetry = time.monotonic()
             if side.stale_reported:
                 self.log(f"[bridge] {side.name} telemetry back")
@@ -335,6 +338,20 @@ class FlightBridge:
             obs.update(item)
             if isinstance(item, LocalPositionNED):
                 self._on_tick(side, int(item.time_boot_ms), t_recv)
+
+    def _training_sign(self, a: AttitudeQuaternion) -> AttitudeQuaternion:
+        """The UAV's attitude with the sign the training world gives it: q and -q are one
+        attitude but two observations (the policy reads w, x, y, z). The world starts every
+        episode at w > 0 (a start heading within +-90 deg) and integrates continuously, so: w >= 0
+        until the episode starts, then the sign nearest the last one. An autopilot's own sign,
+        or a frame map turned by more than 180 deg (ArduCopter's, after episodes that turned it),
+        would otherwise hand the policy -q (docs/deploy.md, "The quaternion's sign")."""
+        ref = self._uav_q_last if self.running and self._uav_q_last is not None else (1.0, 0.0, 0.0, 0.0)
+        w, x, y, z = same_hemisphere((a.w, a.x, a.y, a.z), ref)
+        self._uav_q_last = (w, x, y, z)
+        if w == a.w and x == a.x and y == a.y and z == a.z:
+            return a
+        return AttitudeQuaternion(w, x, y, z, a.rollspeed, a.pitchspeed, a.yawspeed, a.time_boot_ms)
 
     def _on_tick(self, side: VehicleSide, tick: int, t_recv: float) -> None:
         if tick <= side.acted_tick:

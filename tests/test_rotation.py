@@ -49,3 +49,15 @@ def test_the_world_the_sitl_quad_and_the_readings_share_the_heading():
     env.uav.qw, env.uav.qx, env.uav.qy, env.uav.qz = q
     r = env.sensors("uav")
     assert (r.roll_rad, r.pitch_rad, r.yaw_rad) == pytest.approx((0.2, -0.1, 1.3))
+
+
+def test_same_hemisphere_keeps_the_attitude_and_takes_the_references_sign():
+    from minesar.rotation import same_hemisphere
+    q = (math.cos(2.0), 0.1, -0.2, math.sin(2.0))   # w < 0
+    n = math.sqrt(sum(v * v for v in q))
+    q = tuple(v / n for v in q)
+    flipped = same_hemisphere(q, (1.0, 0.0, 0.0, 0.0))
+    assert flipped == tuple(-v for v in q) and flipped[0] > 0
+    assert roll_pitch_yaw_rad(*flipped) == pytest.approx(roll_pitch_yaw_rad(*q))   # one attitude
+    assert same_hemisphere(q, q) == q
+    assert same_hemisphere(flipped, q) == q

@@ -692,6 +692,39 @@ def test_frame_offset_maps_the_autopilots_frame_into_the_mines(bridge) -> None:
     assert br._to_mine("other", (1.0, 2.0, 3.0, 0.4)) == "other"
 
 
+def test_the_policy_sees_the_training_worlds_quaternion_sign_whatever_the_frame_map(bridge) -> None:
+    """q and -q are one attitude but two observations. The world starts each episode at w > 0 and
+    integrates on; ArduCopter's frame map, turned past 180 deg by earlier episodes, handed the
+    policy -q, and recipe-vdr-s0 then failed every episode (0 of 25) until the map turned back."""
+    b = bridge
+    px4_ready(b)
+    b.policies = {"uav": Scripted([np.zeros(4, np.float32)]), "ugv": Scripted([0])}
+    Q = UAV_OBS_SLICES["quaternion"]
+    off = math.radians(215)   # the firmware's frame is turned 215 deg from the mine's
+    feed(b, "uav", M.MAVLink_local_position_ned_system_global_offset_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, off))
+
+    def heading_q(mine_yaw_deg: float, sign: float = 1.0) -> tuple:  # as the firmware reports it, either sign
+        h = math.radians(mine_yaw_deg) + off
+        return tuple(sign * v for v in (math.cos(h / 2), 0.0, 0.0, math.sin(h / 2)))
+    feed(b, "uav", encode_episode(EpisodeReady(0), 0))
+    for t, sign in ((100, 1.0), (200, -1.0)):   # on the stand at mine heading 0, either sign from the firmware
+        tick(b, "uav", t, q=heading_q(0.0, sign))
+        assert b.policies["uav"].seen[-1][Q].tolist() == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-6)
+    feed(b, "uav", encode_episode(EpisodeStart(0), 0))
+    seen_w = []
+    for i, yaw in enumerate(range(0, 271, 30)):   # the UAV turns on through 180 deg: the sign stays continuous
+        tick(b, "uav", 300 + 100 * i, q=heading_q(yaw, 1.0 if i % 2 else -1.0))
+        q = b.policies["uav"].seen[-1][Q]
+        want = (math.cos(math.radians(yaw) / 2), 0.0, 0.0, math.sin(math.radians(yaw) / 2))  # the world's q
+        assert q.tolist() == pytest.approx(want, abs=1e-6)
+        seen_w.append(q[0])
+    assert seen_w[-1] < 0   # past 180 deg the world's w is negative, and so is the policy's
+    feed(b, "uav", encode_episode(EpisodeEnd(0, True), 0))
+    feed(b, "uav", encode_episode(EpisodeReady(1), 0))   # a new episode starts at w >= 0 again
+    tick(b, "uav", 2000, q=heading_q(200.0))
+    assert b.policies["uav"].seen[-1][Q][0] > 0
+
+
 def test_telemetry_updates_only_its_own_vehicles_observer(bridge) -> None:
     b = bridge
     feed(b, "ugv", M.MAVLink_local_position_ned_message(100, 1.0, 2.0, 0.0, 0, 0, 0))
