@@ -90,12 +90,14 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
-VARIANT_LABELS = {"ardupilot-brake": "ArduCopter, stand braked, crashed UAV armed, BRAKE after any end",
+VARIANT_LABELS = {"ardupilot-before-sign": "ArduCopter before the quaternion sign fix (session 8's harness; every column after it is older still)",
+                  "ardupilot-brake": "ArduCopter, stand braked, crashed UAV armed, BRAKE after any end",
                   "ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed, setpoints stopped at the end",
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
                   "ardupilot-tuned": "ArduCopter, firmware rate loop tuned (its firmware_params in the JSON)",
+                  "ardupilot-tuned-before-sign": "ArduCopter, firmware rate loop tuned, before the sign fix",
                   "ardupilot-fresh": "ArduCopter, one flight per episode (SITL booted for each)",
                   "ardupilot-tuned-fresh": "ArduCopter, one flight per episode, firmware rate loop tuned"}
 
@@ -127,9 +129,13 @@ def merge_result(out: Path, key: str, column: str, result: dict, command: str) -
     return data
 
 
-def table(data: dict) -> str:
+def table(data: dict, columns: list[str] | None = None) -> str:
+    """The markdown table: eval, deploy.sitl and the default ArduCopter harness, then each variant
+    column present (``columns``: only these variants, in this order)."""
     present = {k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")}
     extra = [k for k in VARIANT_LABELS if k in present] + sorted(present - set(VARIANT_LABELS))
+    if columns is not None:
+        extra = [k for k in columns if k in present]
     head = (f"| model | layout | episodes | minesar.eval | deploy.sitl | ArduCopter SITL "
             f"(T/W {DEFAULT_THRUST_TO_WEIGHT:g} airframe) | gap (eval - ArduCopter) |")
     for k in extra:
@@ -204,6 +210,8 @@ def main() -> int:
                     help="record a flight made with python -m deploy.fly_ardupilot --json (its default firmware "
                          "parameters) as that model and layout's ArduCopter result, instead of flying again")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
+    ap.add_argument("--columns", nargs="+", default=None, metavar="COLUMN",
+                    help="with --table: only these variant columns, in this order (e.g. ardupilot-tuned ardupilot-fresh)")
     ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
                     help="only print the rate-step table of these python -m deploy.rate_step --json files")
     args = ap.parse_args()
@@ -211,7 +219,7 @@ def main() -> int:
         print(rate_table(args.rate_table), end="")
         return 0
     if args.table:
-        print(table(json.loads(Path(args.table).read_text())), end="")
+        print(table(json.loads(Path(args.table).read_text()), args.columns), end="")
         return 0
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {"runs": {}}

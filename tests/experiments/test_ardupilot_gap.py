@@ -33,3 +33,11 @@ def test_one_flight_per_episode_is_a_column_of_its_own():
     text = table({"runs": {"m/original": {"eval": {"success_rate": 1.0},
                                           "ardupilot-fresh": {"success_rate": 0.9, "episodes": 50}}}})
     assert "one flight per episode" in text.splitlines()[0] and "| 90 % | +10 points |" in text
+
+
+def test_the_table_can_show_only_the_columns_asked_for():
+    data = {"runs": {"m/original": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.9, "episodes": 50},
+                                    "ardupilot-disarm": {"success_rate": 0.2}, "ardupilot-fresh": {"success_rate": 1.0}}}}
+    text = table(data, ["ardupilot-fresh"])
+    assert "disarmed" not in text and "one flight per episode" in text
+    assert "| m | original | 50 | 100 % | - | 90 % | +10 points | 100 % | +0 points |" in text
