@@ -50,6 +50,12 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("vehicle-dr", "recipe + vehicle randomised (lidar noise, mass, rate lag and dead time, latency)",
             {"env.randomize_vehicle": True,
              "env.vehicle_ranges": {"rate_delay_s": [0.0, 0.08], "rate_tau_s": [0.015, 0.10]}}, tuple(range(5))),
+    # vehicle-dr with the yaw axis lagging on its own, over what ArduCopter's yaw loop measured
+    # (deploy.rate_step --axis yaw, T/W 4: 46 ms tuned, 382 ms with its defaults; roll and pitch 18 ms)
+    Variant("vehicle-dr-yaw", "recipe + vehicle randomised, the yaw axis with its own lag (46-450 ms)",
+            {"env.randomize_vehicle": True,
+             "env.vehicle_ranges": {"rate_delay_s": [0.0, 0.08], "rate_tau_s": [0.015, 0.10],
+                                    "yaw_rate_tau_s": [0.04, 0.45]}}, tuple(range(5))),
 )
 
 EVAL_LAYOUTS: tuple[str, ...] = ("original", "complex")

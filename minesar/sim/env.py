@@ -236,7 +236,9 @@ class MineEnv(ParallelEnv):
         v = self.vehicle = self.vehicle_randomization.draw(rng)
         P = self.uav_params
         self.dyn = UAVDynamics(dataclasses.replace(P, mass=P.mass * v.mass_factor, rate_tau=v.rate_tau,
-                                                   rate_delay_s=v.rate_delay or P.rate_delay_s),
+                                                   rate_delay_s=v.rate_delay or P.rate_delay_s,
+                                                   yaw_rate_tau=P.yaw_rate_tau if v.yaw_rate_tau is None
+                                                   else v.yaw_rate_tau),
                                self.command_scales)
         self.dyn.max_thrust = P.mass * P.gravity / self.command_scales.hover_thrust  # sized for the nominal mass
         hover = RateThrustCommand(0.0, 0.0, 0.0, self.command_scales.hover_thrust)

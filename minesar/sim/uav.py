@@ -16,6 +16,10 @@ A fourth is off by default:
   ``rate_delay_s`` seconds the previous command is still flown, then the new one (ArduCopter's
   inner loop answers a rate step after ~64 ms, then lags ~18 ms: docs/deploy.md, "ArduPilot").
   Whole steps of delay are the env's ``latency`` (minesar.sim.vehicle_noise).
+- ``yaw_rate_tau``: the yaw axis's own lag (None: ``rate_tau``). A multirotor turns about z by
+  the motors' drag torque, far weaker than the thrust differences that roll and pitch it, so its
+  yaw loop is slower (ArduCopter's default answers a yaw step with a 148 ms dead time and a
+  382 ms lag, roll with 64 + 18 ms: docs/deploy.md, "ArduPilot").
 The state is plain floats: this runs 4 substeps per env step and numpy's per-call
 overhead on 3-vectors would dominate.
 """
@@ -37,6 +41,7 @@ class UAVParams:
     drag: float = 1.0             # 1/s, linear drag on all axes
     substeps: int = 4             # integration substeps per control step
     rate_delay_s: float = 0.0     # s, dead time within a control step (< the step); 0 = none
+    yaw_rate_tau: float | None = None  # s, the yaw rate's own lag; None = rate_tau
     radius: float = 0.3           # m, planar body radius for collisions
     half_height: float = 0.1      # m, vertical half-extent for floor/ceiling/rock contact
 
@@ -98,13 +103,15 @@ class UAVDynamics:
         P = self.params
         h = dt / n
         k = min(1.0, h / P.rate_tau) if P.rate_tau > 0 else 1.0
+        tau_y = P.rate_tau if P.yaw_rate_tau is None else P.yaw_rate_tau
+        k_yaw = min(1.0, h / tau_y) if tau_y > 0 else 1.0
         acc_t = cmd.thrust * self.max_thrust / P.mass
         g, drag = P.gravity, P.drag
         for _ in range(n):
             # rate loop lag
             s.p += (cmd.roll_rate - s.p) * k
             s.q += (cmd.pitch_rate - s.q) * k
-            s.r += (cmd.yaw_rate - s.r) * k
+            s.r += (cmd.yaw_rate - s.r) * k_yaw
             # attitude: q <- q * exp(0.5 * w * h)
             wx, wy, wz = s.p, s.q, s.r
             wn = math.sqrt(wx * wx + wy * wy + wz * wz)

@@ -30,6 +30,9 @@ class VehicleRandomization:
     # the autopilot's dead time within a step (s), drawn in this range; None = none (the range
     # was added after runs whose records lack it: drawn only when set, so their draws stay)
     rate_delay_s: tuple[float, float] | None = None
+    # the yaw rate's own lag (s), drawn in this range; None = the yaw axis lags as roll and pitch
+    # (rate_tau_s). Drawn last and only when set, as rate_delay_s
+    yaw_rate_tau_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for f in ("lidar_noise_m", "lidar_dropout", "mass_jitter"):
@@ -54,6 +57,16 @@ class VehicleRandomization:
                 raise ValueError("VehicleRandomization.rate_delay_s: want 0 <= low <= high < 0.1 s (a control step; "
                                  f"longer is latency_steps), got {self.rate_delay_s!r}")
             object.__setattr__(self, "rate_delay_s", (dlo, dhi))
+        if self.yaw_rate_tau_s is not None:
+            try:
+                ylo, yhi = (float(x) for x in self.yaw_rate_tau_s)
+            except (TypeError, ValueError):
+                raise ValueError(f"VehicleRandomization.yaw_rate_tau_s: want [low, high], got {self.yaw_rate_tau_s!r}") \
+                    from None
+            if not (0.0 <= ylo <= yhi <= 2.0):
+                raise ValueError(f"VehicleRandomization.yaw_rate_tau_s: want 0 <= low <= high <= 2 s, "
+                                 f"got {self.yaw_rate_tau_s!r}")
+            object.__setattr__(self, "yaw_rate_tau_s", (ylo, yhi))
 
     @classmethod
     def none(cls) -> "VehicleRandomization":
@@ -69,15 +82,17 @@ class VehicleRandomization:
             lidar_noise_m=self.lidar_noise_m * k, lidar_dropout=min(self.lidar_dropout * k, 0.95),
             mass_jitter=min(self.mass_jitter * k, 0.9),
             rate_tau_s=(max(0.0, nominal_tau - (nominal_tau - lo) * k), nominal_tau + (hi - nominal_tau) * k),
-            latency_steps=int(round(self.latency_steps * k)), rate_delay_s=self.rate_delay_s)
+            latency_steps=int(round(self.latency_steps * k)), rate_delay_s=self.rate_delay_s,
+            yaw_rate_tau_s=self.yaw_rate_tau_s)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["rate_tau_s"] = list(self.rate_tau_s)
-        if self.rate_delay_s is None:
-            del d["rate_delay_s"]       # the records of runs before it stay as they were
-        else:
-            d["rate_delay_s"] = list(self.rate_delay_s)
+        for f in ("rate_delay_s", "yaw_rate_tau_s"):
+            if d[f] is None:
+                del d[f]                # the records of runs before it stay as they were
+            else:
+                d[f] = list(d[f])
         return d
 
     @classmethod
@@ -86,7 +101,7 @@ class VehicleRandomization:
         extra = set(d) - known
         if extra:
             raise ValueError(f"VehicleRandomization: unknown fields {sorted(extra)}")
-        return cls(**{k: (tuple(v) if k in ("rate_tau_s", "rate_delay_s") and v is not None else v)
+        return cls(**{k: (tuple(v) if k in ("rate_tau_s", "rate_delay_s", "yaw_rate_tau_s") and v is not None else v)
                       for k, v in d.items()})
 
     def draw(self, rng: np.random.Generator) -> "EpisodeVehicle":
@@ -98,7 +113,8 @@ class VehicleRandomization:
             rate_tau=float(rng.uniform(lo, hi)) if hi > lo else lo,
             latency=int(rng.integers(0, self.latency_steps + 1)) if self.latency_steps else 0,
             # drawn last, and only when set, so the draws of earlier configs do not move
-            rate_delay=0.0 if self.rate_delay_s is None else float(rng.uniform(*self.rate_delay_s)))
+            rate_delay=0.0 if self.rate_delay_s is None else float(rng.uniform(*self.rate_delay_s)),
+            yaw_rate_tau=None if self.yaw_rate_tau_s is None else float(rng.uniform(*self.yaw_rate_tau_s)))
 
 
 @dataclass(frozen=True)
@@ -111,6 +127,7 @@ class EpisodeVehicle:
     rate_tau: float
     latency: int
     rate_delay: float = 0.0   # s, dead time within a step
+    yaw_rate_tau: float | None = None   # s, the yaw rate's own lag; None = rate_tau
 
     def corrupt(self, ranges, max_range: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Normalised ranges (1 = nothing within ``max_range`` metres) as this vehicle's sensor

@@ -110,3 +110,17 @@ def test_dead_time_is_within_one_control_step():
     dyn = UAVDynamics(UAVParams(rate_delay_s=0.1), SC)
     with pytest.raises(ValueError, match="below the control step"):
         dyn.step(UAVState(0.0, 0.0, 2.0), RateThrustCommand(0, 0, 0, SC.hover_thrust), 0.1)
+
+
+def test_the_yaw_axis_can_lag_on_its_own():
+    # a 1 rad/s step on roll and yaw together: with yaw_rate_tau the yaw rate rises on its own
+    # time constant (first order: 1 - exp(-t / tau)) while roll keeps rate_tau's
+    def rates(**kw) -> tuple[float, float]:
+        s, dyn = UAVState(0.0, 0.0, 2.0), UAVDynamics(UAVParams(rate_tau=0.02, substeps=40, **kw), SC)
+        dyn.step(s, RateThrustCommand(0.2, 0, 1.0, SC.hover_thrust), 0.1)
+        return s.p, s.r
+    p0, r0 = rates()
+    p1, r1 = rates(yaw_rate_tau=0.4)
+    assert p1 == pytest.approx(p0) and r0 == pytest.approx(1 - math.exp(-0.1 / 0.02), abs=0.02)
+    assert r1 == pytest.approx(1 - math.exp(-0.1 / 0.4), abs=0.02)   # ~0.22 of the step after 0.1 s
+    assert rates(yaw_rate_tau=None) == (p0, r0)

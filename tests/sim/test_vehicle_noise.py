@@ -162,3 +162,20 @@ def test_dead_time_is_drawn_only_when_its_range_is_set():
         VehicleRandomization(rate_delay_s=(0.0, 0.15))
     env, _ = env_where(new, lambda v: v.rate_delay > 0.04)
     assert env.dyn.params.rate_delay_s == env.vehicle.rate_delay
+
+
+def test_the_yaw_lag_is_drawn_only_when_its_range_is_set_and_reaches_the_dynamics():
+    old = VehicleRandomization(rate_delay_s=(0.0, 0.08))
+    new = VehicleRandomization(rate_delay_s=(0.0, 0.08), yaw_rate_tau_s=(0.05, 0.45))
+    a, b = old.draw(np.random.default_rng(3)), new.draw(np.random.default_rng(3))
+    assert a.yaw_rate_tau is None and 0.05 <= b.yaw_rate_tau <= 0.45
+    assert (a.lidar_sigma, a.dropout, a.mass_factor, a.rate_tau, a.latency, a.rate_delay) == \
+        (b.lidar_sigma, b.dropout, b.mass_factor, b.rate_tau, b.latency, b.rate_delay)
+    assert "yaw_rate_tau_s" not in old.to_dict() and new.to_dict()["yaw_rate_tau_s"] == [0.05, 0.45]
+    assert VehicleRandomization.from_dict(new.to_dict()) == new
+    with pytest.raises(ValueError, match="yaw_rate_tau_s"):
+        VehicleRandomization(yaw_rate_tau_s=(0.5, 0.1))
+    env, _ = env_where(new, lambda v: v.yaw_rate_tau > 0.3)
+    assert env.dyn.params.yaw_rate_tau == env.vehicle.yaw_rate_tau and env.dyn.params.rate_tau == env.vehicle.rate_tau
+    env, _ = env_where(old, lambda v: True)
+    assert env.dyn.params.yaw_rate_tau is None
