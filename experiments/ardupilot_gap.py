@@ -34,11 +34,15 @@ def export(model: str, out: Path) -> Path:
     return d
 
 
-def run_eval(model: str, layout: str, episodes: int, seed: int) -> dict:
+def run_eval(model: str, layout: str, episodes: int, seed: int, vehicle_scale: float | None = None) -> dict:
+    """minesar.eval on the same seeds; ``vehicle_scale``: every episode a vehicle drawn from the
+    training ranges widened that many times (the simulator's own test of how much the policy
+    leans on the nominal vehicle)."""
+    vehicle = [] if vehicle_scale is None else ["--randomize-vehicle", str(vehicle_scale)]
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         subprocess.run([sys.executable, "-m", "minesar.eval", "--checkpoint", str(ROOT / "models" / model), "--layout",
                         layout, "--episodes", str(episodes), "--seed", str(seed), "--stage", "1", "--workers", "1",
-                        "--json", f.name], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+                        *vehicle, "--json", f.name], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
         r = json.loads(Path(f.name).read_text())
     return {"episodes": r["episodes"], "success_rate": r["success_rate"], "ci95": r["ci95"],
             "collision_rate": r["collision_rate"], "timeout_rate": r["timeout_rate"]}
@@ -90,7 +94,8 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
-VARIANT_LABELS = {"ardupilot-before-sign": "ArduCopter before the quaternion sign fix (session 8's harness; every column after it is older still)",
+VARIANT_LABELS = {"eval-vehicle": "minesar.eval, vehicle randomised (training ranges)",
+                  "ardupilot-before-sign": "ArduCopter before the quaternion sign fix (session 8's harness; every column after it is older still)",
                   "ardupilot-brake": "ArduCopter, stand braked, crashed UAV armed, BRAKE after any end",
                   "ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed, setpoints stopped at the end",
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
@@ -132,7 +137,7 @@ def merge_result(out: Path, key: str, column: str, result: dict, command: str) -
 def table(data: dict, columns: list[str] | None = None) -> str:
     """The markdown table: eval, deploy.sitl and the default ArduCopter harness, then each variant
     column present (``columns``: only these variants, in this order)."""
-    present = {k for e in data["runs"].values() for k in e if k.startswith("ardupilot-")}
+    present = {k for e in data["runs"].values() for k in e if k.startswith("ardupilot-") or k == "eval-vehicle"}
     extra = [k for k in VARIANT_LABELS if k in present] + sorted(present - set(VARIANT_LABELS))
     if columns is not None:
         extra = [k for k in columns if k in present]
@@ -192,7 +197,8 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--speedup", type=float, default=5.0)
-    ap.add_argument("--runners", nargs="+", default=["eval", "sitl", "ardupilot"], choices=["eval", "sitl", "ardupilot"])
+    ap.add_argument("--runners", nargs="+", default=["eval", "sitl", "ardupilot"], choices=["eval", "eval-vehicle", "sitl", "ardupilot"],
+                    help="eval-vehicle: minesar.eval with --randomize-vehicle 1 (default: eval sitl ardupilot)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "ardupilot" / "ardupilot.json"))
     ap.add_argument("--onnx", default="/tmp/minesar-onnx", help="where exported models are kept")
     ap.add_argument("--firmware-param", action="append", default=[], metavar="NAME=VALUE",
@@ -244,13 +250,15 @@ def main() -> int:
                 print(f"[gap] {key}: {runner} ({args.episodes} episodes, seed {args.seed})", flush=True)
                 if runner == "eval":
                     r = run_eval(model, layout, args.episodes, args.seed)
+                elif runner == "eval-vehicle":
+                    r = run_eval(model, layout, args.episodes, args.seed, vehicle_scale=1.0)
                 elif runner == "sitl":
                     r = run_sitl(policy, layout, args.episodes, args.seed)
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
                     r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
                                       args.thrust_to_weight, args.disarm_on_crash, args.restart_per_episode)
-                r["seed"], r["runner_wall_s"] = args.seed, time.monotonic() - t0
+                r["seed"], r["runner_wall_s"], r["command"] = args.seed, time.monotonic() - t0, data["command"]
                 column = variant_key(args.firmware_param, args.thrust_to_weight, args.disarm_on_crash,
                                      args.restart_per_episode) \
                     if runner == "ardupilot" else runner

@@ -41,3 +41,9 @@ def test_the_table_can_show_only_the_columns_asked_for():
     text = table(data, ["ardupilot-fresh"])
     assert "disarmed" not in text and "one flight per episode" in text
     assert "| m | original | 50 | 100 % | - | 90 % | +10 points | 100 % | +0 points |" in text
+
+
+def test_the_simulators_vehicle_randomised_eval_is_a_column_beside_the_firmware():
+    text = table({"runs": {"m/complex": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.7, "episodes": 50},
+                                         "eval-vehicle": {"success_rate": 0.8, "episodes": 200}}}})
+    assert "vehicle randomised" in text.splitlines()[0] and "| 70 % | +30 points | 80 % | +20 points |" in text
