@@ -39,6 +39,15 @@ FIRMWARE_PARAMS = {"FENCE_ENABLE": 0, "FS_THR_ENABLE": 0, "BATT_MONITOR": 0, "SE
                    "SR1_EXTRA1": 0, "SR1_POSITION": 0}
 
 
+# The airframe's yaw tune. With ArduCopter's default yaw gains this body does not reach a 1 rad/s
+# yaw step within 0.3 s (fit: 148 ms dead time + 382 ms lag; roll and pitch answer in 64 + 18 ms):
+# the defaults ramp the yaw target (ATC_ACCEL_Y_MAX), filter the yaw error at 2.5 Hz
+# (ATC_RAT_YAW_FLTE) and run a soft yaw P. Tuned as a real airframe is (deploy.rate_step --axis yaw
+# --thrust-to-weight 4): 84 + 46 ms, 29 % overshoot. docs/deploy.md, "ArduPilot", has the steps and
+# the flights with and without it; --yaw-defaults flies ArduCopter's own gains.
+YAW_TUNE = {"ATC_ACCEL_Y_MAX": 0, "ATC_RAT_YAW_P": 0.6, "ATC_RAT_YAW_FLTE": 0}
+
+
 # The airframe flown: deploy.quad's body with twice the training vehicle's thrust to weight. The
 # training vehicle (2: hover at 0.5) turns with no torque limit; on a motor-level body with 2 the
 # policy's full-rate demands pin a motor at MOT_SPIN_MIN, ArduCopter trades collective for
@@ -52,10 +61,17 @@ def airframe(thrust_to_weight: float) -> QuadParams:
     return QuadParams(hover_thrust=1.0 / thrust_to_weight)
 
 
+def firmware_params(quad: QuadParams, yaw_tune: bool = True, extra: dict[str, float] | None = None) -> dict[str, float]:
+    """What ArduCopter is given for a mine flight: the body's motor conventions, the mine's settings,
+    the airframe's yaw tune (unless ``yaw_tune`` is false), then ``extra`` over all of them."""
+    return {**quad.firmware_params(), **FIRMWARE_PARAMS, **(YAW_TUNE if yaw_tune else {}), **(extra or {})}
+
+
 def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: float = 5.0,
         workdir: str | Path | None = None, instance: int | None = None, log=print, quad: QuadParams | None = None,
         extra_params: dict[str, float] | None = None, connect_timeout_s: float = 120.0,
-        tilt_guard: bool = True, stand_target: str = "attitude", disarm_on_crash: bool = False) -> dict[str, Any]:
+        tilt_guard: bool = True, stand_target: str = "attitude", disarm_on_crash: bool = False,
+        yaw_tune: bool = True) -> dict[str, Any]:
     quad = quad or airframe(DEFAULT_THRUST_TO_WEIGHT)
     from deploy.bridge import FlightBridge
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-"))
@@ -78,7 +94,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
                               "--hover-thrust", str(quad.hover_thrust)] + (["--disarm-on-crash"] if disarm_on_crash else []),
                              cwd=ROOT, stdout=open(work / "world.log", "w"),
                              stderr=subprocess.STDOUT, preexec_fn=ardupilot._die_with_parent)
-    params = {**quad.firmware_params(), **FIRMWARE_PARAMS, **(extra_params or {})}
+    params = firmware_params(quad, yaw_tune, extra_params)
     sitl = ardupilot.ArduCopterSITL(work / "sitl", f"udpclient:127.0.0.1:{p_fc}", model="JSON:127.0.0.1",
                                     params=params, speedup=speedup, serials={1: f"udpclient:127.0.0.1:{p_world}"},
                                     instance=instance)
@@ -101,7 +117,7 @@ def fly(policy: str | Path, layout: str, episodes: int, seed: int = 0, speedup: 
         sitl.stop()
         bridge_log.close()
     out: dict[str, Any] = {"layout": layout, "seed": seed, "episodes": episodes, "speedup": speedup,
-                           "restart_per_episode": False,
+                           "restart_per_episode": False, "yaw_tune": yaw_tune,
                            "tilt_guard": tilt_guard, "disarm_on_crash": disarm_on_crash,
                            "thrust_to_weight": 1.0 / quad.hover_thrust, "stand_target": stand_target,
                            "wall_s": time.monotonic() - t0, "bridge": summary, "workdir": str(work)}
@@ -164,7 +180,7 @@ def merge_flights(flights: list[dict[str, Any]], workdir: Path, wall_s: float) -
               "success_rate": bridge_wins / len(bridge_results) if bridge_results else None, "ci95": [bl, bh],
               "results": bridge_results,
               "autopilot_reboots": {"uav": sum(f["bridge"].get("autopilot_reboots", {}).get("uav", 0) for f in flights)}}
-    keep = ("layout", "speedup", "tilt_guard", "disarm_on_crash", "thrust_to_weight", "stand_target")
+    keep = ("layout", "speedup", "tilt_guard", "disarm_on_crash", "thrust_to_weight", "stand_target", "yaw_tune")
     return {**{k: first.get(k) for k in keep}, "seed": first.get("seed"), "episodes": n, "restart_per_episode": True,
             "wall_s": wall_s, "bridge": bridge, "world": world, "workdir": str(workdir)}
 
@@ -188,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--thrust-to-weight", type=float, default=DEFAULT_THRUST_TO_WEIGHT,
                     help="the airframe's maximum thrust over its weight (default: %(default)s; the training vehicle "
                          "has 2, with no limit on its attitude authority); MOT_THST_HOVER is set to match")
+    ap.add_argument("--yaw-defaults", action="store_true",
+                    help="fly ArduCopter's default yaw gains instead of the airframe's yaw tune (YAW_TUNE)")
     ap.add_argument("--restart-per-episode", action="store_true",
                     help="fly each episode as a flight of its own: SITL, world and bridge start fresh for every "
                          "episode (a boot per episode); nothing carries over from one episode to the next")
@@ -202,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --thrust-to-weight must be in 1.2..10, got {args.thrust_to_weight}", file=sys.stderr)
         return 2
     kw = dict(speedup=args.speedup, instance=args.instance, tilt_guard=not args.no_tilt_guard,
-              quad=airframe(args.thrust_to_weight), disarm_on_crash=args.disarm_on_crash)
+              quad=airframe(args.thrust_to_weight), disarm_on_crash=args.disarm_on_crash, yaw_tune=not args.yaw_defaults)
     if args.restart_per_episode:
         out = fly_fresh(args.policy, args.layout, args.episodes, args.seed, args.workdir, **kw)
     else:

@@ -72,9 +72,10 @@ def run_sitl(policy: Path, layout: str, episodes: int, seed: int) -> dict:
 def run_ardupilot(policy: Path, layout: str, episodes: int, seed: int, speedup: float,
                   params: dict[str, float] | None = None,
                   thrust_to_weight: float = DEFAULT_THRUST_TO_WEIGHT, disarm_on_crash: bool = False,
-                  restart_per_episode: bool = False) -> dict:
+                  restart_per_episode: bool = False, yaw_tune: bool = True) -> dict:
     from deploy.fly_ardupilot import airframe, fly, fly_fresh
-    kw = dict(speedup=speedup, extra_params=params, quad=airframe(thrust_to_weight), disarm_on_crash=disarm_on_crash)
+    kw = dict(speedup=speedup, extra_params=params, quad=airframe(thrust_to_weight), disarm_on_crash=disarm_on_crash,
+              yaw_tune=yaw_tune)
     if restart_per_episode:
         o = fly_fresh(policy, layout, episodes, seed, log=lambda s: print(s, flush=True), **kw)
     else:
@@ -90,30 +91,34 @@ def flight_entry(o: dict, params: dict[str, float] | None = None) -> dict:
             "wall_s": o["wall_s"], "speedup": o["speedup"], "firmware_params": params or {},
             "thrust_to_weight": o["thrust_to_weight"], "disarm_on_crash": o.get("disarm_on_crash", True),
             "outcomes": {k: sum(r[k] for r in w.get("results", [])) for k in ("uav_arrived", "collided", "timeout")},
-            "restart_per_episode": bool(o.get("restart_per_episode")), "workdir": o.get("workdir")}
+            "restart_per_episode": bool(o.get("restart_per_episode")), "yaw_tune": bool(o.get("yaw_tune")),
+            "workdir": o.get("workdir")}
 
 
 # the columns after the default harness, in this order: each step of the harness back in time, then variants
 VARIANT_LABELS = {"eval-vehicle": "minesar.eval, vehicle randomised (training ranges)",
-                  "ardupilot-before-sign": "ArduCopter before the quaternion sign fix (session 8's harness; every column after it is older still)",
+                  "ardupilot-yaw-defaults": "ArduCopter with its default yaw gains (not the airframe's yaw tune)",
+                  "ardupilot-before-sign": "ArduCopter before the quaternion sign fix, default yaw gains (session 8's harness; the columns after it are older still)",
                   "ardupilot-brake": "ArduCopter, stand braked, crashed UAV armed, BRAKE after any end",
                   "ardupilot-no-hold": "ArduCopter, stand braked, crashed UAV armed, setpoints stopped at the end",
                   "ardupilot-disarm": "ArduCopter, stand braked, crashed UAV disarmed (fresh arming after each crash)",
                   "ardupilot-reset-glitch": "ArduCopter before the stand braked (EKF glitch at every reset)",
                   "ardupilot-tw2": "ArduCopter, T/W 2 airframe (the training vehicle's), with the reset glitch",
-                  "ardupilot-tuned": "ArduCopter, firmware rate loop tuned (its firmware_params in the JSON)",
-                  "ardupilot-tuned-before-sign": "ArduCopter, firmware rate loop tuned, before the sign fix",
-                  "ardupilot-fresh": "ArduCopter, one flight per episode (SITL booted for each)",
+                  "ardupilot-tuned": "ArduCopter, firmware parameters added (its firmware_params in the JSON)",
+                  "ardupilot-tuned-before-sign": "ArduCopter, yaw loop tuned, before the sign fix",
+                  "ardupilot-fresh": "ArduCopter, one flight per episode (SITL booted for each; before the sign fix, default yaw gains)",
                   "ardupilot-tuned-fresh": "ArduCopter, one flight per episode, firmware rate loop tuned"}
 
 
 def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False,
-                restart_per_episode: bool = False) -> str:
+                restart_per_episode: bool = False, yaw_tune: bool = True) -> str:
     """Where an ArduCopter run's result goes: the default airframe, firmware and harness ("ardupilot"),
     or a variant of any (its own table column)."""
     key = "ardupilot"
     if thrust_to_weight != DEFAULT_THRUST_TO_WEIGHT:
         key += f"-tw{thrust_to_weight:g}"
+    if not yaw_tune:
+        key += "-yaw-defaults"
     if firmware_params:
         key += "-tuned"
     if disarm_on_crash:
@@ -209,6 +214,9 @@ def main() -> int:
     ap.add_argument("--disarm-on-crash", action="store_true",
                     help="the ardupilot runner force-disarms a crashed UAV (deploy.fly_ardupilot --disarm-on-crash); "
                          "results go under 'ardupilot-disarm'")
+    ap.add_argument("--yaw-defaults", action="store_true",
+                    help="the ardupilot runner flies ArduCopter's default yaw gains, not the airframe's yaw tune "
+                         "(deploy.fly_ardupilot --yaw-defaults); results go under 'ardupilot-yaw-defaults'")
     ap.add_argument("--restart-per-episode", action="store_true",
                     help="the ardupilot runner flies each episode as a flight of its own (deploy.fly_ardupilot "
                          "--restart-per-episode); results go under 'ardupilot-fresh'")
@@ -237,7 +245,7 @@ def main() -> int:
         r = flight_entry(o)
         r["seed"], r["runner_wall_s"], r["command"] = o["seed"], o["wall_s"], o.get("command")
         column = variant_key(sorted(r["firmware_params"]), r["thrust_to_weight"], r["disarm_on_crash"],
-                             r["restart_per_episode"])
+                             r["restart_per_episode"], r["yaw_tune"])
         data = merge_result(out, key, column, r, data["command"])
     if args.add_flight:
         args.models = []
@@ -257,10 +265,11 @@ def main() -> int:
                 else:
                     fw = {k: float(v) for k, v in (p.split("=", 1) for p in args.firmware_param)}
                     r = run_ardupilot(policy, layout, args.episodes, args.seed, args.speedup, fw or None,
-                                      args.thrust_to_weight, args.disarm_on_crash, args.restart_per_episode)
+                                      args.thrust_to_weight, args.disarm_on_crash, args.restart_per_episode,
+                                      yaw_tune=not args.yaw_defaults)
                 r["seed"], r["runner_wall_s"], r["command"] = args.seed, time.monotonic() - t0, data["command"]
                 column = variant_key(args.firmware_param, args.thrust_to_weight, args.disarm_on_crash,
-                                     args.restart_per_episode) \
+                                     args.restart_per_episode, not args.yaw_defaults) \
                     if runner == "ardupilot" else runner
                 print(f"[gap] {key}: {runner} success {r['success_rate']} in {r['runner_wall_s']:.0f} s", flush=True)
                 data = merge_result(out, key, column, r, data["command"])

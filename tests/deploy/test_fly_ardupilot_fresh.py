@@ -63,3 +63,13 @@ def test_a_flight_that_fails_to_run_is_tried_once_more(monkeypatch, tmp_path):
     monkeypatch.setattr(fly_ardupilot, "fly", flaky)
     out = fly_ardupilot.fly_fresh("p", "original", 1, workdir=tmp_path, log=lambda s: None)
     assert tries == ["ep000", "ep000-retry"] and out["world"]["success_rate"] == 1.0
+
+
+def test_the_airframes_yaw_tune_is_flown_unless_asked_for_the_firmwares_defaults():
+    quad = fly_ardupilot.airframe(4.0)
+    tuned = fly_ardupilot.firmware_params(quad)
+    assert {k: tuned[k] for k in fly_ardupilot.YAW_TUNE} == fly_ardupilot.YAW_TUNE
+    assert tuned["MOT_THST_HOVER"] == 0.25 and tuned["FENCE_ENABLE"] == 0
+    plain = fly_ardupilot.firmware_params(quad, yaw_tune=False)
+    assert not set(fly_ardupilot.YAW_TUNE) & set(plain)
+    assert fly_ardupilot.firmware_params(quad, extra={"ATC_RAT_YAW_P": 0.3})["ATC_RAT_YAW_P"] == 0.3

@@ -20,6 +20,7 @@ def test_each_harness_variant_has_its_own_column():
     assert variant_key([], 4.0) == "ardupilot"
     assert variant_key([], 4.0, disarm_on_crash=True) == "ardupilot-disarm"
     assert variant_key(["ATC_RAT_RLL_P=0.2"], 2.0) == "ardupilot-tw2-tuned"
+    assert variant_key([], 4.0, yaw_tune=False) == "ardupilot-yaw-defaults"
     data = {"runs": {"m/original": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.7, "episodes": 50},
                                     "ardupilot-disarm": {"success_rate": 0.2}}}}
     text = table(data)
