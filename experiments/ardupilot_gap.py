@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from deploy.fly_ardupilot import DEFAULT_THRUST_TO_WEIGHT
+from experiments.report_out import replace_marked
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -171,6 +172,17 @@ def table(data: dict, columns: list[str] | None = None) -> str:
     return "\n".join(rows) + "\n"
 
 
+# docs/deploy.md's two generated tables: the flights as the harness is now (beside the simulator's
+# vehicle-randomised eval, ArduCopter's default yaw gains and one flight per episode), and every harness
+NOW_COLUMNS = ["eval-vehicle", "ardupilot-yaw-defaults", "ardupilot-fresh"]
+
+
+def write_docs(doc: Path, data: dict) -> None:
+    """Rewrite the ``ardupilot-now`` and ``ardupilot-all`` blocks of ``doc`` from ``data``."""
+    text = replace_marked(doc.read_text(), "ardupilot-now", table(data, NOW_COLUMNS))
+    doc.write_text(replace_marked(text, "ardupilot-all", table(data)))
+
+
 def rate_table(paths: list[str]) -> str:
     """Markdown table of deploy.rate_step results (JSON files), beside uav.py's first-order lag."""
     rows = ["| physics | firmware settings | steps | delay to 10 % | t63 | rise 10-90 % | overshoot | fit: delay + tau |",
@@ -224,6 +236,8 @@ def main() -> int:
                     help="record a flight made with python -m deploy.fly_ardupilot --json (its default firmware "
                          "parameters) as that model and layout's ArduCopter result, instead of flying again")
     ap.add_argument("--table", default=None, help="only print the table of this JSON")
+    ap.add_argument("--docs", default=None, metavar="MARKDOWN",
+                    help="with --table: rewrite this file's ardupilot-now and ardupilot-all blocks (docs/deploy.md)")
     ap.add_argument("--columns", nargs="+", default=None, metavar="COLUMN",
                     help="with --table: only these variant columns, in this order (e.g. ardupilot-tuned ardupilot-fresh)")
     ap.add_argument("--rate-table", nargs="+", default=None, metavar="JSON",
@@ -233,7 +247,12 @@ def main() -> int:
         print(rate_table(args.rate_table), end="")
         return 0
     if args.table:
-        print(table(json.loads(Path(args.table).read_text()), args.columns), end="")
+        data = json.loads(Path(args.table).read_text())
+        if args.docs:
+            write_docs(Path(args.docs), data)
+            print(f"rewrote the ardupilot-now and ardupilot-all blocks of {args.docs}")
+        else:
+            print(table(data, args.columns), end="")
         return 0
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {"runs": {}}

@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 
 
+from experiments.report_out import replace_marked
+
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- models:begin -->", "<!-- models:end -->"
 
@@ -59,13 +61,11 @@ def main() -> int:
         print(t, end="")
         return 0
     p = Path(args.readme)
-    s = p.read_text()
-    if BEGIN not in s or END not in s:
-        print(f"error: {p} has no {BEGIN} ... {END} block", file=sys.stderr)
+    try:
+        p.write_text(replace_marked(p.read_text(), "models", t))
+    except ValueError as e:
+        print(f"error: {p}: {e}", file=sys.stderr)
         return 2
-    head, rest = s.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    p.write_text(f"{head}{BEGIN}\n{t}{END}{tail}")
     return 0
 
 

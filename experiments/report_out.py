@@ -11,3 +11,14 @@ def emit_report(lines: list[str], out: str | None) -> int:
     if out:
         Path(out).write_text(report + "\n")
     return 0
+
+
+def replace_marked(text: str, name: str, body: str) -> str:
+    """``text`` with what lies between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` replaced by
+    ``body`` (a generated table in a hand-written document); ValueError naming the markers when
+    they are missing."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    i, j = text.find(begin), text.find(end)
+    if i < 0 or j < i:
+        raise ValueError(f"no {begin} ... {end} block")
+    return f"{text[:i + len(begin)]}\n{body}{end}{text[j + len(end):]}"

@@ -48,3 +48,16 @@ def test_the_simulators_vehicle_randomised_eval_is_a_column_beside_the_firmware(
     text = table({"runs": {"m/complex": {"eval": {"success_rate": 1.0}, "ardupilot": {"success_rate": 0.7, "episodes": 50},
                                          "eval-vehicle": {"success_rate": 0.8, "episodes": 200}}}})
     assert "vehicle randomised" in text.splitlines()[0] and "| 70 % | +30 points | 80 % | +20 points |" in text
+
+
+def test_the_flight_tables_in_docs_are_what_the_generator_makes_of_the_committed_json(tmp_path):
+    from pathlib import Path
+
+    from experiments.ardupilot_gap import write_docs
+    root = Path(__file__).resolve().parents[2]
+    doc = root / "docs" / "deploy.md"
+    copy = tmp_path / "deploy.md"
+    copy.write_text(doc.read_text())
+    write_docs(copy, json.loads((root / "docs" / "results" / "ardupilot" / "ardupilot.json").read_text()))
+    assert copy.read_text() == doc.read_text(), \
+        "regenerate: python -m experiments.ardupilot_gap --table docs/results/ardupilot/ardupilot.json --docs docs/deploy.md"
