@@ -47,26 +47,22 @@ class VehicleRandomization:
         object.__setattr__(self, "rate_tau_s", (lo, hi))
         if isinstance(self.latency_steps, bool) or not isinstance(self.latency_steps, int) or self.latency_steps < 0:
             raise ValueError(f"VehicleRandomization.latency_steps: must be an int >= 0, got {self.latency_steps!r}")
-        if self.rate_delay_s is not None:
-            try:
-                dlo, dhi = (float(x) for x in self.rate_delay_s)
-            except (TypeError, ValueError):
-                raise ValueError(f"VehicleRandomization.rate_delay_s: want [low, high], got {self.rate_delay_s!r}") \
-                    from None
-            if not (0.0 <= dlo <= dhi < 0.1):
-                raise ValueError("VehicleRandomization.rate_delay_s: want 0 <= low <= high < 0.1 s (a control step; "
-                                 f"longer is latency_steps), got {self.rate_delay_s!r}")
-            object.__setattr__(self, "rate_delay_s", (dlo, dhi))
-        if self.yaw_rate_tau_s is not None:
-            try:
-                ylo, yhi = (float(x) for x in self.yaw_rate_tau_s)
-            except (TypeError, ValueError):
-                raise ValueError(f"VehicleRandomization.yaw_rate_tau_s: want [low, high], got {self.yaw_rate_tau_s!r}") \
-                    from None
-            if not (0.0 <= ylo <= yhi <= 2.0):
-                raise ValueError(f"VehicleRandomization.yaw_rate_tau_s: want 0 <= low <= high <= 2 s, "
-                                 f"got {self.yaw_rate_tau_s!r}")
-            object.__setattr__(self, "yaw_rate_tau_s", (ylo, yhi))
+        self._optional_range("rate_delay_s", lambda lo, hi: 0.0 <= lo <= hi < 0.1,
+                             "0 <= low <= high < 0.1 s (a control step; longer is latency_steps)")
+        self._optional_range("yaw_rate_tau_s", lambda lo, hi: 0.0 <= lo <= hi <= 2.0, "0 <= low <= high <= 2 s")
+
+    def _optional_range(self, name: str, ok, want: str) -> None:
+        """An optional [low, high] field made a float pair, or ValueError naming it and what it wants."""
+        value = getattr(self, name)
+        if value is None:
+            return
+        try:
+            lo, hi = (float(x) for x in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"VehicleRandomization.{name}: want [low, high], got {value!r}") from None
+        if not ok(lo, hi):
+            raise ValueError(f"VehicleRandomization.{name}: want {want}, got {value!r}")
+        object.__setattr__(self, name, (lo, hi))
 
     @classmethod
     def none(cls) -> "VehicleRandomization":
