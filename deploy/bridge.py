@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import select
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -347,11 +347,12 @@ class FlightBridge:
         or a frame map turned by more than 180 deg (ArduCopter's, after episodes that turned it),
         would otherwise hand the policy -q (docs/deploy.md, "The quaternion's sign")."""
         ref = self._uav_q_last if self.running and self._uav_q_last is not None else (1.0, 0.0, 0.0, 0.0)
-        w, x, y, z = same_hemisphere((a.w, a.x, a.y, a.z), ref)
-        self._uav_q_last = (w, x, y, z)
-        if w == a.w and x == a.x and y == a.y and z == a.z:
+        q = (a.w, a.x, a.y, a.z)
+        self._uav_q_last = signed = same_hemisphere(q, ref)
+        if signed is q:
             return a
-        return AttitudeQuaternion(w, x, y, z, a.rollspeed, a.pitchspeed, a.yawspeed, a.time_boot_ms)
+        w, x, y, z = signed
+        return replace(a, w=w, x=x, y=y, z=z)
 
     def _on_tick(self, side: VehicleSide, tick: int, t_recv: float) -> None:
         if tick <= side.acted_tick:

@@ -136,6 +136,7 @@ def fly_fresh(policy: str | Path, layout: str, episodes: int, seed: int = 0, wor
     work = Path(workdir or tempfile.mkdtemp(prefix="minesar-ardupilot-fresh-"))
     t0 = time.monotonic()
     flights = []
+    wins = 0
     for k in range(episodes):
         try:
             o = fly(policy, layout, 1, seed + k, workdir=work / f"ep{k:03d}", log=lambda s: None, **kw)
@@ -144,7 +145,7 @@ def fly_fresh(policy: str | Path, layout: str, episodes: int, seed: int = 0, wor
             o = fly(policy, layout, 1, seed + k, workdir=work / f"ep{k:03d}-retry", log=lambda s: None, **kw)
         flights.append(o)
         won = bool(((o["world"] or {}).get("results") or [{}])[0].get("success"))
-        wins = sum(bool(((f["world"] or {}).get("results") or [{}])[0].get("success")) for f in flights)
+        wins += won
         log(f"[fresh] episode {k} (seed {seed + k}): {'success' if won else 'failure'} | "
             f"{wins}/{len(flights)} in {time.monotonic() - t0:.0f} s")
     return merge_flights(flights, work, time.monotonic() - t0)

@@ -108,7 +108,7 @@ VARIANT_LABELS = {"eval-vehicle": "minesar.eval, vehicle randomised (training ra
                   "ardupilot-tuned": "ArduCopter, firmware parameters added (its firmware_params in the JSON)",
                   "ardupilot-tuned-before-sign": "ArduCopter, yaw loop tuned, before the sign fix",
                   "ardupilot-fresh": "ArduCopter, one flight per episode (SITL booted for each; before the sign fix, default yaw gains)",
-                  "ardupilot-tuned-fresh": "ArduCopter, one flight per episode, firmware rate loop tuned"}
+                  "ardupilot-tuned-fresh": "ArduCopter, one flight per episode, firmware parameters added"}
 
 
 def variant_key(firmware_params: list[str], thrust_to_weight: float, disarm_on_crash: bool = False,

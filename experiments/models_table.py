@@ -11,7 +11,6 @@ import json
 import sys
 from pathlib import Path
 
-
 from experiments.report_out import replace_marked
 
 ROOT = Path(__file__).resolve().parents[1]

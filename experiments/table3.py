@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from experiments.report_out import replace_marked
 from experiments.table3_protocol import COUNTERPART, METHODS, WORLDS, parse_run_name
 from minesar.stats import wilson_interval
 
@@ -345,11 +346,9 @@ def readme_block(res: Results, recipe: list[dict] | None = None) -> str:
 
 
 def replace_block(text: str, block: str) -> str:
-    """``text`` with everything from BEGIN to END (inclusive) replaced by ``block``."""
-    i, j = text.find(BEGIN), text.find(END)
-    if i < 0 or j < i:
-        raise ValueError(f"no {BEGIN} ... {END} markers")
-    return text[:i] + block + text[j + len(END):]
+    """``text`` with everything from BEGIN to END (inclusive) replaced by ``block`` (``readme_block``'s,
+    which carries the markers itself)."""
+    return replace_marked(text, "table3", block.removeprefix(BEGIN + "\n").removesuffix(END))
 
 
 def main(argv: list[str] | None = None) -> int:

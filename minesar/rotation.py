@@ -26,7 +26,7 @@ def roll_pitch_yaw_rad(w: float, x: float, y: float, z: float) -> tuple[float, f
 
 def same_hemisphere(q: tuple[float, float, float, float], ref: tuple[float, float, float, float]
                     ) -> tuple[float, float, float, float]:
-    """``q`` or ``-q``, whichever has a non-negative dot product with ``ref``. Both are one
+    """``q`` (itself, not a copy) or ``-q``, whichever has a non-negative dot product with ``ref``. Both are one
     attitude, but a policy that reads the quaternion's four numbers sees two observations:
     this picks the sign the reference has (``ref`` = (1, 0, 0, 0): w >= 0)."""
     if q[0] * ref[0] + q[1] * ref[1] + q[2] * ref[2] + q[3] * ref[3] < 0.0:
