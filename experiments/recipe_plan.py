@@ -43,6 +43,13 @@ VARIANTS: tuple[Variant, ...] = (
             {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [2, 6]}}, tuple(range(5))),
     Variant("yaw-rocks", "recipe + start headings redrawn (+-30 deg)",
             {"env.ranges.start_yaw_deg": 30.0}, tuple(range(5))),
+    # the UAV's curiosity made to work (docs/learning.md "The curiosity that was not there"): its ICM
+    # without the prev_action field (which let the inverse model read a off s' and killed the
+    # reward), the reward divided by its return's std (Burda et al. 2018) at strength 1.0 in the
+    # value heads' units (about a tenth of the extrinsic advantage's std), decaying to 0 over the run
+    Variant("live-icm", "recipe + the UAV's curiosity made to work (ICM without prev_action, normalised, decaying)",
+            {"agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
+             "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear"}, tuple(range(10))),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

@@ -32,6 +32,9 @@ def _p(default: Any, lo: float | None = None, hi: float | None = None, *, lo_ope
     return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices})
 
 
+CURIOSITY_INPUTS = ("observation", "without_prev_action")
+
+
 @dataclass
 class AgentConfig:
     # --- the paper's table (defaults = UAV column) ---------------------------------
@@ -48,6 +51,14 @@ class AgentConfig:
     # --- open in the paper: ours -------------------------------------------------------
     curiosity_enabled: bool = _p(True)               # False = the paper's PPO2 baseline
     curiosity_encoding_size: int = _p(128, 1, None)  # paper: encoder output 128
+    # what the ICM sees: the whole observation (ML-Agents, the paper) or all of it but the
+    # prev_action field, which hands the inverse model a and kills the reward (minesar/nn/icm.py)
+    curiosity_inputs: str = _p("observation", choices=CURIOSITY_INPUTS)
+    # false (ML-Agents, the paper): the ICM's reward is strength x error x reward_scale. true: it is
+    # divided by the running std of its discounted return (learner/intrinsic_norm.py) and the
+    # strength is then its return's std in the value heads' units (reward_scale not applied)
+    curiosity_normalize: bool = _p(False)
+    curiosity_schedule: str = _p("constant", choices=SCHEDULES)  # strength over max_steps (linear: to 0)
     beta_schedule: str = _p("linear", choices=SCHEDULES)     # ML-Agents: follows lr schedule
     epsilon_schedule: str = _p("linear", choices=SCHEDULES)
     buffer_size: int = _p(4096, 1, None)             # samples per update

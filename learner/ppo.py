@@ -29,19 +29,31 @@ from torch import nn
 
 from learner.config import AgentConfig, TrainerConfig
 from learner.gae import gae_flat
+from learner.intrinsic_norm import IntrinsicRewardNormalizer
 from learner.schedule import BETA_FLOOR, EPSILON_FLOOR, LR_FLOOR, decayed
 from minesar.nn.icm import ICM, successor_index
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
 from minesar.segment import Segment
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
+from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, OBS_SLICES
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents
 # Adam as one fused kernel per step instead of several ops per parameter tensor: the same
 # update rule to float rounding (tests/learner/test_fast_update.py), fewer passes over the weights.
 FUSED_ADAM = True
 ADAM_EPS = 1e-5        # CleanRL; ML-Agents uses torch's default 1e-8 (no difference that matters)
+
+
+def curiosity_input_index(agent: str, inputs: str) -> list[int] | None:
+    """The observation features the agent's ICM sees (``AgentConfig.curiosity_inputs``); None =
+    all of them."""
+    if inputs == "observation":
+        return None
+    if inputs == "without_prev_action":
+        drop = OBS_SLICES[agent]["prev_action"]
+        return [i for i in range(OBS_DIM[agent]) if not drop.start <= i < drop.stop]
+    raise ValueError(f"curiosity_inputs: {inputs!r} is not 'observation' or 'without_prev_action'")
 
 
 def clipped_surrogate_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, epsilon: float) -> torch.Tensor:
@@ -98,7 +110,8 @@ class AgentTrainer:
             self.icm: ICM | None = None
             if agent_cfg.curiosity_enabled:
                 self.icm = ICM(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
-                               agent_cfg.curiosity_encoding_size, agent_cfg.curiosity_strength).to(self.device)
+                               agent_cfg.curiosity_encoding_size, agent_cfg.curiosity_strength,
+                               input_index=curiosity_input_index(agent, agent_cfg.curiosity_inputs)).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=agent_cfg.learning_rate, eps=ADAM_EPS,
                                           **self._adam_kw())
         self.icm_optimizer = (
@@ -106,6 +119,8 @@ class AgentTrainer:
             if self.icm is not None else None
         )
         self.normalizer = RunningMeanStd(obs_dim)
+        self.intrinsic_norm = (IntrinsicRewardNormalizer(agent_cfg.curiosity_gamma)
+                               if agent_cfg.curiosity_enabled and agent_cfg.curiosity_normalize else None)
         self.generator = torch.Generator().manual_seed(seed)  # minibatch order
         self.updates = 0
 
@@ -120,6 +135,7 @@ class AgentTrainer:
             "learning_rate": decayed(c.learning_rate_schedule, c.learning_rate, LR_FLOOR, env_steps_total, n),
             "beta": decayed(c.beta_schedule, c.beta, BETA_FLOOR, env_steps_total, n),
             "epsilon": decayed(c.epsilon_schedule, c.epsilon, EPSILON_FLOOR, env_steps_total, n),
+            "curiosity_strength": decayed(c.curiosity_schedule, c.curiosity_strength, 0.0, env_steps_total, n),
         }
 
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
@@ -167,11 +183,13 @@ class AgentTrainer:
         r_ext = b["rewards"].astype(np.float64) * c.extrinsic_strength * scale
         adv_e, ret_e = gae_flat(r_ext, ov[:, 0], next_values[:, 0], *flags, gamma=c.extrinsic_gamma, lam=c.lambd)
         if intrinsic is not None:
-            adv_c, ret_c = gae_flat(intrinsic * scale, ov[:, 1], next_values[:, 1], *flags, gamma=c.curiosity_gamma, lam=c.lambd)
+            adv_c, ret_c = gae_flat(self._curiosity_rewards(intrinsic, b, hp["curiosity_strength"]), ov[:, 1], next_values[:, 1], *flags, gamma=c.curiosity_gamma, lam=c.lambd)
             adv = (adv_e + adv_c) / 2.0
+            signal_std = {"advantage_std_extrinsic": float(adv_e.std()), "advantage_std_curiosity": float(adv_c.std())}
             returns = np.stack([ret_e, ret_c], axis=1)
         else:
             adv = adv_e
+            signal_std = {"advantage_std_extrinsic": float(adv_e.std())}
             returns = np.stack([ret_e, ov[:, 1]], axis=1)  # curiosity head unused
         heads = slice(0, 2) if intrinsic is not None else slice(0, 1)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -222,11 +240,23 @@ class AgentTrainer:
             extrinsic_reward_mean=float(b["rewards"].mean()),
             learning_rate=hp["learning_rate"],
             beta=hp["beta"],
+            curiosity_strength=hp["curiosity_strength"],
+            **signal_std,
             epsilon=eps,
             samples=float(n),
             update=float(self.updates),
         )
         return stats
+
+    def _curiosity_rewards(self, intrinsic: np.ndarray, b: Mapping[str, Any], strength: float) -> np.ndarray:
+        """The ICM's reward as the curiosity head learns it: ``intrinsic`` (strength x error) x
+        reward_scale (the paper), or divided by its running return std and x ``strength``
+        (``curiosity_normalize``); a schedule scales it by strength(t) / strength(0)."""
+        c = self.cfg
+        if self.intrinsic_norm is not None:
+            return self.intrinsic_norm.normalize(intrinsic, b["lengths"], b["terminated"]) * strength
+        factor = strength / c.curiosity_strength if c.curiosity_strength > 0 else 0.0
+        return intrinsic * self.global_cfg.reward_scale * factor
 
     # --- what actors need ----------------------------------------------------------------
     @property
@@ -249,6 +279,7 @@ class AgentTrainer:
             "icm": clone(self.icm.state_dict()) if self.icm is not None else None,
             "icm_optimizer": copy.deepcopy(self.icm_optimizer.state_dict()) if self.icm_optimizer is not None else None,
             "normalizer": self.normalizer.state_dict(),
+            "intrinsic_norm": self.intrinsic_norm.state_dict() if self.intrinsic_norm is not None else None,
             "generator": self.generator.get_state().clone(),
             "updates": self.updates,
         }
@@ -264,5 +295,7 @@ class AgentTrainer:
             self.icm.load_state_dict(state["icm"])
             self.icm_optimizer.load_state_dict(state["icm_optimizer"])
         self.normalizer.load_state_dict(state["normalizer"])
+        if self.intrinsic_norm is not None and state.get("intrinsic_norm") is not None:
+            self.intrinsic_norm.load_state_dict(state["intrinsic_norm"])
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])

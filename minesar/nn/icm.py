@@ -18,6 +18,8 @@ intrinsic reward of a whole batch each distinct observation is encoded once
 """
 from __future__ import annotations
 
+from typing import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -38,11 +40,18 @@ class ICM(nn.Module):
         layers: int = 2,
         encoding_size: int = 128,
         strength: float = 0.02,
+        input_index: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         self.action_spec = action_spec
         self.strength = float(strength)
-        self.encoder = nn.Sequential(GatedMLP(obs_dim, hidden, layers), layer_init(nn.Linear(hidden, encoding_size), 1.0))
+        index = list(range(obs_dim)) if input_index is None else [int(i) for i in input_index]
+        if not index or len(set(index)) != len(index) or min(index) < 0 or max(index) >= obs_dim:
+            raise ValueError(f"ICM: input_index must name distinct features in [0, {obs_dim}), got {index}")
+        # a plain attribute (not a buffer): checkpoints keep their keys, and the encoder's
+        # weight shape already refuses a state saved with another number of inputs
+        self.input_index: torch.Tensor | None = None if input_index is None else torch.tensor(index, dtype=torch.long)
+        self.encoder = nn.Sequential(GatedMLP(len(index), hidden, layers), layer_init(nn.Linear(hidden, encoding_size), 1.0))
         self.forward_model = nn.Sequential(
             GatedMLP(encoding_size + action_spec.dim, hidden, layers), layer_init(nn.Linear(hidden, encoding_size), 1.0)
         )
@@ -61,17 +70,23 @@ class ICM(nn.Module):
         phi_hat = self.forward_model(torch.cat([phi, self.action_input(actions)], dim=-1))
         return 0.5 * (phi_hat - phi_next).pow(2).sum(-1)
 
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        """phi(s) from the features ``input_index`` picks."""
+        if self.input_index is not None:
+            obs = obs.index_select(-1, self.input_index.to(obs.device))
+        return self.encoder(obs)
+
     def encode_pair(self, obs: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(phi(s), phi(s'))`` from one encoder pass over both (one set of kernel calls and
         one backward instead of two; rows are independent, so the result is the same)."""
-        phi = self.encoder(torch.cat([obs, next_obs], dim=0))
+        phi = self.encode(torch.cat([obs, next_obs], dim=0))
         return phi[: obs.shape[0]], phi[obs.shape[0]:]
 
     def losses(self, obs: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor,
                fused: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(total, forward, inverse)`` losses on a minibatch, with grad. ``fused=False``: the
         reference, one encoder call per input."""
-        phi, phi_next = self.encode_pair(obs, next_obs) if fused else (self.encoder(obs), self.encoder(next_obs))
+        phi, phi_next = self.encode_pair(obs, next_obs) if fused else (self.encode(obs), self.encode(next_obs))
         return self.losses_from_features(phi, phi_next, actions)
 
     def losses_from_features(self, phi: torch.Tensor, phi_next: torch.Tensor,
@@ -96,14 +111,14 @@ class ICM(nn.Module):
         ``cat(obs, next_obs)`` that is s'_t, so each distinct observation is encoded once
         (in a trajectory s'_t is s_{t+1} except where an episode or segment ends)."""
         if next_index is None:
-            return self.strength * self._prediction_error(self.encoder(obs), self.encoder(next_obs), actions)
-        phi_all = self.encoder(torch.cat([obs, next_obs], dim=0))
+            return self.strength * self._prediction_error(self.encode(obs), self.encode(next_obs), actions)
+        phi_all = self.encode(torch.cat([obs, next_obs], dim=0))
         return self.strength * self._prediction_error(phi_all[: obs.shape[0]], phi_all[next_index], actions)
 
     @torch.no_grad()
     def predict_action(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """The inverse model's guess: class index (discrete) or action vector (continuous)."""
-        pred = self.inverse_model(torch.cat([self.encoder(obs), self.encoder(next_obs)], dim=-1))
+        pred = self.inverse_model(torch.cat([self.encode(obs), self.encode(next_obs)], dim=-1))
         return pred if self.action_spec.is_continuous else pred.argmax(-1)
 
 

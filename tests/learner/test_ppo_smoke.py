@@ -99,10 +99,14 @@ def test_schedules_decay_linearly_to_floors():
     base = dataclasses.replace(default_config(), max_steps=1000)
     t = AgentTrainer("uav", base.agents["uav"], base)
     h0, hmid, hend = t.hyperparameters(0), t.hyperparameters(500), t.hyperparameters(5000)
-    assert h0 == pytest.approx({"learning_rate": 3e-4, "beta": 0.03, "epsilon": 0.2})
+    assert h0 == pytest.approx({"learning_rate": 3e-4, "beta": 0.03, "epsilon": 0.2, "curiosity_strength": 0.02})
     assert hmid["learning_rate"] == pytest.approx((3e-4 - 1e-10) / 2 + 1e-10)
     assert hmid["epsilon"] == pytest.approx(0.15)
-    assert hend == pytest.approx({"learning_rate": 1e-10, "beta": 1e-5, "epsilon": 0.1})
+    # the paper's curiosity strength is constant; curiosity_schedule linear takes it to 0
+    assert hend == pytest.approx({"learning_rate": 1e-10, "beta": 1e-5, "epsilon": 0.1, "curiosity_strength": 0.02})
+    lin = AgentTrainer("uav", dataclasses.replace(base.agents["uav"], curiosity_schedule="linear"), base)
+    assert lin.hyperparameters(500)["curiosity_strength"] == pytest.approx(0.01)
+    assert lin.hyperparameters(5000)["curiosity_strength"] == 0.0
     const = dataclasses.replace(base.agents["uav"], learning_rate_schedule="constant", beta_schedule="constant",
                                 epsilon_schedule="constant")
     assert AgentTrainer("uav", const, base).hyperparameters(900) == pytest.approx(h0)
