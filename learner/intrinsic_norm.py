@@ -21,6 +21,8 @@ from minesar.nn.normalizer import RunningMeanStd
 
 __all__ = ["IntrinsicRewardNormalizer", "forward_filtered_returns"]
 
+VAR_FLOOR = 1e-8  # added to the variance: far below a live ICM's (docs/learning.md), so the division is scale-free
+
 
 def forward_filtered_returns(rewards: np.ndarray, lengths: Sequence[int], terminated: np.ndarray,
                              gamma: float) -> np.ndarray:
@@ -51,7 +53,7 @@ class IntrinsicRewardNormalizer:
 
     def normalize(self, rewards: np.ndarray, lengths: Sequence[int], terminated: np.ndarray) -> np.ndarray:
         self.returns.update(forward_filtered_returns(rewards, lengths, terminated, self.gamma))
-        return np.asarray(rewards, np.float64) / np.sqrt(self.returns.var + 1e-8)
+        return np.asarray(rewards, np.float64) / np.sqrt(self.returns.var + VAR_FLOOR)
 
     def state_dict(self) -> dict[str, Any]:
         return self.returns.state_dict()

@@ -40,6 +40,11 @@ agents:
     curiosity_learning_rate: 3.0e-4  # paper
     curiosity_enabled: true          # ours: false = the paper's PPO2 baseline (no ICM)
     curiosity_encoding_size: 128     # paper (ICM encoder output)
+    curiosity_inputs: observation    # ours: the whole observation, as ML-Agents. Its prev_action field lets
+                                     # the inverse model read a off s', and the reward dies (docs/learning.md,
+                                     # "The curiosity that was not there"); the recipe's UAV leaves it out
+    curiosity_normalize: false       # ours: ML-Agents: the reward is strength x error (x reward_scale here)
+    curiosity_schedule: constant     # ours: ML-Agents keeps the strength constant
     beta_schedule: linear            # ours: ML-Agents decays beta with the lr schedule
     epsilon_schedule: linear         # ours: ML-Agents decays epsilon with the lr schedule
     buffer_size: 4096                # ours: samples per update; smaller than ML-Agents' 10240 so a
@@ -68,6 +73,9 @@ agents:
     curiosity_learning_rate: 3.0e-4  # paper
     curiosity_enabled: true          # ours (see uav)
     curiosity_encoding_size: 128     # paper
+    curiosity_inputs: observation    # ours (see uav)
+    curiosity_normalize: false       # ours (see uav)
+    curiosity_schedule: constant     # ours (see uav)
     beta_schedule: linear            # ours (see uav)
     epsilon_schedule: linear         # ours
     buffer_size: 4096                # ours (see uav)
