@@ -50,14 +50,6 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("live-icm", "recipe + the UAV's curiosity made to work (ICM without prev_action, normalised, decaying)",
             {"agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
              "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear"}, tuple(range(10))),
-    # live-icm with the victim drawn 5-12 m down its branch instead of 5-8 m (6.5 +- 1.5): from 8 m on
-    # the fork centre sees it only from 2.0 m up (3.1 m at 12 m; minesar.sim.visibility), so in about
-    # half the worlds the UAV has to climb or fly into a branch, and turn back out of the wrong one:
-    # what complex (victim 8 m, seen from 1.99 m) asks and what live-icm's seed 9 never learned
-    Variant("deep-victim", "live-icm + victim 5-12 m down its branch (was 5-8 m)",
-            {"agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
-             "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear",
-             "env.ranges.victim_distance_range": [5.0, 12.0]}, tuple(range(10))),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

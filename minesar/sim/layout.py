@@ -428,22 +428,14 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
                   uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
                       (2.0, 5.0), (-2.0, 2.0), (1.6, 2.4)),
                   ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0)),
-                  start_yaw_deg: float = 0.0,
-                  victim_distance_range: tuple[float, float] | None = None) -> Layout:
+                  start_yaw_deg: float = 0.0) -> Layout:
     """The paper's protocol ("environmental randomness during the training process", tested on a
     geometry never trained on): the base geometry stays (tunnel length, width, height, fork and
     target angles, branches), while obstacles (count, kind, position, size, rock height), the
     victim's distance down its branch and both start poses (the UAV's altitude too) are redrawn.
     Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle.
     ``start_yaw_deg`` > 0 also redraws both start headings in +-that many degrees (a start pose
-    the protocol allows; drawn after everything else, so 0 leaves every other draw as it was).
-    ``victim_distance_range`` (metres from the fork centre) draws the victim's distance from it
-    instead of ``victim_distance +- victim_distance_jitter``, with the same one draw, so every other
-    draw stays as it was; either way it is kept inside the branch."""
-    if victim_distance_range is not None:
-        lo, hi = (float(v) for v in victim_distance_range)
-        if not 0 < lo <= hi:
-            raise ValueError(f"victim_distance_range: need 0 < low <= high, got ({lo}, {hi})")
+    the protocol allows; drawn after everything else, so 0 leaves every other draw as it was)."""
     if victim_distance_jitter < 0:
         raise ValueError(f"victim_distance_jitter: must be >= 0, got {victim_distance_jitter}")
     if not 0 <= start_yaw_deg <= 90:
@@ -459,10 +451,7 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
     (ux0, ux1), (uy0, uy1), (ua0, ua1) = uav_start_box
     (gx0, gx1), (gy0, gy1) = ugv_start_box
     clamp = lambda v, m: max(-(half - m), min(half - m, v))  # noqa: E731
-    if victim_distance_range is None:
-        vd = base.victim_distance + float(rng.uniform(-victim_distance_jitter, victim_distance_jitter))
-    else:
-        vd = float(rng.uniform(*victim_distance_range))
+    vd = base.victim_distance + float(rng.uniform(-victim_distance_jitter, victim_distance_jitter))
     vd = max(base.branch_width / 2.0 + base.victim_radius, min(base.branch_length - 2.0, vd))
     lay = dataclasses.replace(
         base, name=f"{base.name}-jitter-{seed}", victim_distance=vd, obstacles=(), generator=gen,

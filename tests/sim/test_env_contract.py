@@ -378,26 +378,6 @@ def test_start_headings_are_redrawn_only_when_asked():
     assert math.isclose(env.ugv.yaw, math.radians(L.ugv_start_yaw_deg), abs_tol=1e-9)
 
 
-def test_victim_distance_range_moves_only_the_victim():
-    """victim_distance_range draws the victim's distance from [low, high] with the same one draw
-    the jitter takes, so obstacles and starts are the same worlds; a bad range is refused by name,
-    before training starts (the env config draws one world to check)."""
-    from minesar.sim.env_config import EnvConfig, EnvConfigError
-    from minesar.sim.layout import jitter_layout, load_layout
-    base = load_layout("original")
-    deep = [jitter_layout(s, base, victim_distance_range=(8.0, 12.0)) for s in range(100)]
-    for s, d in enumerate(deep[:5]):
-        plain = jitter_layout(s, base)
-        assert (d.obstacles, d.uav_start, d.ugv_start) == (plain.obstacles, plain.uav_start, plain.ugv_start)
-    dist = np.array([d.victim_distance for d in deep])
-    assert dist.min() >= 8.0 and dist.max() <= 12.0 and dist.max() - dist.min() > 3.0
-    with pytest.raises(ValueError, match="victim_distance_range"):
-        jitter_layout(0, base, victim_distance_range=(9.0, 5.0))
-    with pytest.raises(EnvConfigError, match="victim_distance_range"):
-        EnvConfig.from_dict({"layout": "original", "randomize": "obstacles",
-                             "ranges": {"victim_distance_range": [0.0, 5.0]}})
-
-
 @pytest.mark.parametrize("stage, acting", [(1, ["uav"]), (2, ["uav", "ugv"])])
 def test_the_env_acts_the_agents_its_stage_trains(stage, acting):
     """The learner, the actors' pacing and the SITL read `stage_agents`; the env must agree, or
