@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT_JSON = ROOT / "docs" / "results" / "learning" / "curiosity.json"
 OUT_MD = ROOT / "docs" / "results" / "learning" / "curiosity.md"
 MARKS = (50_000, 250_000, 500_000, 1_000_000, 2_000_000, 2_900_000)
-SWEEP_PREFIXES = ("recipe-s", "live-icm-s", "deep-victim-s")  # runs with an ICM
+SWEEP_PREFIXES = ("recipe-s", "live-icm-s")  # the sweep runs that have an ICM
 
 
 def _row_at(rows: list[dict[str, Any]], steps: int) -> dict[str, Any] | None:
