@@ -3,6 +3,8 @@
     .venv/bin/python -m experiments.curiosity_health --runs recipe-s0 recipe-s9 live-icm-s9   # print
     .venv/bin/python -m experiments.curiosity_health --update        # add every run of the recipe sweep
                                                                      # found in runs/ to the JSON, rewrite the table
+    .venv/bin/python -m experiments.curiosity_health --update --runs-dir docs/results \
+        --runs table3/icm-original-s0.metrics.jsonl                  # add a committed run's metrics
 
 The JSON (docs/results/learning/curiosity.json) keeps, per run and at fixed env-step marks, the
 UAV's ICM forward-model error (0.5 ||phi_hat(s') - phi(s')||^2, the intrinsic reward before its
@@ -35,8 +37,15 @@ def _row_at(rows: list[dict[str, Any]], steps: int) -> dict[str, Any] | None:
     return after[0] if after else None
 
 
+def run_name(path: Path, runs_dir: Path) -> str:
+    """A run folder's name, or a committed metrics file's path under ``runs_dir`` without
+    ``.metrics.jsonl`` (``table3/icm-original-s0``)."""
+    rel = path.relative_to(runs_dir) if path.is_relative_to(runs_dir) else Path(path.name)
+    return str(rel).removesuffix(".metrics.jsonl")
+
+
 def health(run_dir: Path) -> dict[str, Any]:
-    """The marks of one run; a mark past the run's end is left out."""
+    """The marks of one run (a run folder or a metrics.jsonl); a mark past the run's end is left out."""
     rows = read_rows(run_dir, missing_ok=False)
     marks = []
     for m in MARKS:
@@ -50,7 +59,7 @@ def health(run_dir: Path) -> dict[str, Any]:
         if "uav/advantage_std_curiosity" in r:
             entry["curiosity_share"] = r["uav/advantage_std_curiosity"] / max(r["uav/advantage_std_extrinsic"], 1e-12)
         marks.append(entry)
-    return {"run": run_dir.name, "marks": marks}
+    return {"marks": marks}
 
 
 def table(data: dict[str, Any]) -> list[str]:
@@ -76,7 +85,8 @@ def table(data: dict[str, Any]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.curiosity_health", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", nargs="*", default=[], help="run ids (folders of --runs-dir) to print")
+    ap.add_argument("--runs", nargs="*", default=[],
+                    help="run folders or metrics.jsonl files under --runs-dir (to print, or with --update to add)")
     ap.add_argument("--runs-dir", type=Path, default=ROOT / "runs")
     ap.add_argument("--update", action="store_true",
                     help="add the sweep's runs found in --runs-dir to the JSON and rewrite the table")
@@ -86,8 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         found = sorted(p for p in args.runs_dir.iterdir()
                        if p.is_dir() and p.name.startswith(SWEEP_PREFIXES) and (p / "metrics.jsonl").is_file())
         for p in found + [args.runs_dir / r for r in args.runs]:
-            data["runs"][p.name] = health(p)
-        data["command"] = "python -m experiments.curiosity_health --update"
+            data["runs"][run_name(p, args.runs_dir)] = health(p)
+        data.setdefault("commands", [])
+        command = "python -m experiments.curiosity_health " + " ".join(argv if argv is not None else sys.argv[1:])
+        if command not in data["commands"]:
+            data["commands"].append(command)
         OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
         OUT_JSON.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
         OUT_MD.write_text("\n".join(table(data)) + "\n")
@@ -95,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not args.runs:
         ap.error("give --runs RUN [RUN ...] or --update")
-    data = {"runs": {r: health(args.runs_dir / r) for r in args.runs}}
+    data = {"runs": {run_name(args.runs_dir / r, args.runs_dir): health(args.runs_dir / r) for r in args.runs}}
     print("\n".join(table(data)))
     return 0
 
