@@ -77,16 +77,26 @@ def variant_summary(rows: list[dict[str, Any]], variant: str) -> dict[str, Any]:
             "complex_mean": statistics.fmean(r["final"]["complex"]["success_rate"] for r in rs) if rs else None}
 
 
+def recipe_on_same_seeds(rows: list[dict[str, Any]], variant: str) -> str:
+    """How many of the variant's seeds the recipe met the goal on ("k of n"), the seeds the recipe
+    has too: variants run different seed sets, and seeds differ more than most changes do."""
+    seeds = {r["seed"] for r in rows if r["variant"] == variant}
+    base = [r for r in rows if r["variant"] == "recipe" and r["seed"] in seeds]
+    return f"{sum(solved(r) for r in base)} of {len(base)}" if base else "—"
+
+
 def ablation_table(rows: list[dict[str, Any]]) -> str:
-    out = ["| variant | seeds | goal met (>= 95 % original and >= 85 % complex) | reached 95 % in a periodic eval "
-           "| median env steps to it | median wall clock to it (unloaded runs) | original mean | complex mean |",
-           "|---|---|---|---|---|---|---|---|"]
+    out = ["| variant | seeds | goal met (>= 95 % original and >= 85 % complex) | the recipe on those seeds "
+           "| reached 95 % in a periodic eval | median env steps to it | median wall clock to it (unloaded runs) "
+           "| original mean | complex mean |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for v in VARIANTS:
         s = variant_summary(rows, v.name)
         if not s["n"]:
             continue
         med = "—" if s["median_min_to_95"] is None else f"{s['median_min_to_95']:.1f} min"
-        out.append(f"| {v.label} | {s['n']} | {s['solved']} of {s['n']} | {s['reached_95']} of {s['n']} | "
+        same = "—" if v.name == "recipe" else recipe_on_same_seeds(rows, v.name)
+        out.append(f"| {v.label} | {s['n']} | {s['solved']} of {s['n']} | {same} | {s['reached_95']} of {s['n']} | "
                    f"{_steps(s['median_steps_to_95'])} | {med} | {s['original_mean']:.1%} | {s['complex_mean']:.1%} |")
     return "\n".join(out)
 

@@ -100,3 +100,15 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
     assert m["randomization_short"] == "the MineSAR recipe (obstacles, victim distance and start poses redrawn)"
     with pytest.raises(FileExistsError):
         ship_model.ship(res, "recipe-s0", runs, models)
+
+
+def test_ablation_table_compares_a_variant_with_the_recipe_on_the_same_seeds(tmp_path):
+    runs = [result(0, 1.0, 0.9), result(1, 1.0, 0.5), result(2, 1.0, 0.95),
+            result(0, 1.0, 0.5, variant="live-icm"), result(1, 1.0, 0.99, variant="live-icm")]
+    for r in runs:
+        (tmp_path / f"{r['variant']}-s{r['seed']}.json").write_text(json.dumps(r))
+    got = recipe_table.load(tmp_path)
+    assert recipe_table.recipe_on_same_seeds(got, "live-icm") == "1 of 2"   # seeds 0 and 1; the recipe's seed 2 is not counted
+    assert recipe_table.recipe_on_same_seeds(got, "paper-gate") == "—"
+    row = next(line for line in recipe_table.render(got).splitlines() if line.startswith(f"| {by_name('live-icm').label} |"))
+    assert row.startswith(f"| {by_name('live-icm').label} | 2 | 1 of 2 | 1 of 2 |")
