@@ -41,20 +41,19 @@ class VehicleRandomization:
                 raise ValueError(f"VehicleRandomization.{f}: must be a finite number >= 0, got {v!r}")
         if self.lidar_dropout >= 1 or self.mass_jitter >= 1:
             raise ValueError("VehicleRandomization: lidar_dropout and mass_jitter must be < 1")
-        lo, hi = (float(x) for x in self.rate_tau_s)
-        if not (0 <= lo <= hi and math.isfinite(hi)):
-            raise ValueError(f"VehicleRandomization.rate_tau_s: want 0 <= low <= high, got {self.rate_tau_s!r}")
-        object.__setattr__(self, "rate_tau_s", (lo, hi))
+        self._range("rate_tau_s", lambda lo, hi: 0 <= lo <= hi and math.isfinite(hi), "0 <= low <= high",
+                    optional=False)
         if isinstance(self.latency_steps, bool) or not isinstance(self.latency_steps, int) or self.latency_steps < 0:
             raise ValueError(f"VehicleRandomization.latency_steps: must be an int >= 0, got {self.latency_steps!r}")
-        self._optional_range("rate_delay_s", lambda lo, hi: 0.0 <= lo <= hi < 0.1,
-                             "0 <= low <= high < 0.1 s (a control step; longer is latency_steps)")
-        self._optional_range("yaw_rate_tau_s", lambda lo, hi: 0.0 <= lo <= hi <= 2.0, "0 <= low <= high <= 2 s")
+        self._range("rate_delay_s", lambda lo, hi: 0.0 <= lo <= hi < 0.1,
+                    "0 <= low <= high < 0.1 s (a control step; longer is latency_steps)")
+        self._range("yaw_rate_tau_s", lambda lo, hi: 0.0 <= lo <= hi <= 2.0, "0 <= low <= high <= 2 s")
 
-    def _optional_range(self, name: str, ok, want: str) -> None:
-        """An optional [low, high] field made a float pair, or ValueError naming it and what it wants."""
+    def _range(self, name: str, ok, want: str, optional: bool = True) -> None:
+        """A [low, high] field made a float pair, or ValueError naming it and what it wants; an
+        optional one may be None (not drawn)."""
         value = getattr(self, name)
-        if value is None:
+        if value is None and optional:
             return
         try:
             lo, hi = (float(x) for x in value)
