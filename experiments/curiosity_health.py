@@ -31,10 +31,6 @@ MARKS = (50_000, 250_000, 500_000, 1_000_000, 2_000_000, 2_900_000)
 SWEEP_PREFIXES = ("recipe-s", "live-icm-s")  # the sweep runs that have an ICM
 
 
-def _row_at(rows: list[dict[str, Any]], steps: int) -> dict[str, Any] | None:
-    with_icm = [r for r in rows if "uav/icm_inverse_loss" in r]
-    after = [r for r in with_icm if r.get("env_steps", 0) >= steps]
-    return after[0] if after else None
 
 
 def run_name(path: Path, runs_dir: Path) -> str:
@@ -46,13 +42,13 @@ def run_name(path: Path, runs_dir: Path) -> str:
 
 def health(run_dir: Path) -> dict[str, Any]:
     """The marks of one run (a run folder or a metrics.jsonl); a mark past the run's end is left out."""
-    rows = read_rows(run_dir, missing_ok=False)
+    rows = [r for r in read_rows(run_dir, missing_ok=False) if "uav/icm_inverse_loss" in r]
     marks = []
     for m in MARKS:
-        r = _row_at(rows, m)
+        r = next((r for r in rows if r.get("env_steps", 0) >= m), None)  # the first row at or past the mark
         if r is None:
             continue
-        entry = {"env_steps": int(r["env_steps"]),
+        entry = {"mark": m, "env_steps": int(r["env_steps"]),
                  "forward_error": float(r["uav/icm_forward_loss"]),
                  "inverse_loss": float(r["uav/icm_inverse_loss"]),
                  "extrinsic_reward": float(r["uav/extrinsic_reward_mean"])}
@@ -74,9 +70,8 @@ def table(data: dict[str, Any]) -> list[str]:
     for name in sorted(data["runs"]):
         by_mark = {}
         for e in data["runs"][name]["marks"]:
-            mark = max(m for m in MARKS if m <= e["env_steps"])
             share = f", {100 * e['curiosity_share']:.0f} %" if "curiosity_share" in e else ""
-            by_mark[mark] = f"{e['forward_error']:.1e} / {e['inverse_loss']:.3f}{share}"
+            by_mark[e["mark"]] = f"{e['forward_error']:.1e} / {e['inverse_loss']:.3f}{share}"
         lines.append(f"| {name} | " + " | ".join(by_mark.get(m, "—") for m in MARKS) + " |")
     lines += ["", "Cells: forward error / inverse loss[, curiosity's share of the advantage std]."]
     return lines
