@@ -50,6 +50,13 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("live-icm", "recipe + the UAV's curiosity made to work (ICM without prev_action, normalised, decaying)",
             {"agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
              "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear"}, tuple(range(10))),
+    # larger batches, the practitioners' lever when seeds disagree: ML-Agents' PPO defaults, which the
+    # paper's ML-Agents 0.28 ran (buffer 10240 samples per update, minibatch 1024; the recipe's 4096 /
+    # 512 were sized for updates every few thousand steps on 2 cores). 2.5 x fewer updates, each on
+    # 2.5 x the samples: lower-variance advantages (normalised over the buffer) and gradients
+    Variant("ml-agents-batch", "recipe + ML-Agents' batch sizes (buffer 10240, minibatch 1024)",
+            {"agents.uav.buffer_size": 10240, "agents.uav.batch_size": 1024,
+             "agents.ugv.buffer_size": 10240, "agents.ugv.batch_size": 1024}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
