@@ -57,10 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tls", default=None, help="YAML with root_ca, cert, key, mtls")
     ap.add_argument("--no-restart", action="store_true", help="do not restart an actor that dies")
     ap.add_argument("--status-every", type=float, default=5.0, help="seconds between status messages")
-    ap.add_argument("--fleet-steps-per-version", type=int, default=FLEET_STEPS_PER_VERSION,
+    ap.add_argument("--fleet-steps-per-version", type=int, default=None,
                     help="samples all actors of the run together collect on one policy version, of the agent the "
                          "learner is short of, before they wait for the learner's next weights, so what they send "
-                         "stays fresh (about 1.5 x the learner's buffer_size; 0: no limit; default: %(default)s)")
+                         "stays fresh (0: no limit; default: the pace the learner's weights ask for, 1.5 x its "
+                         f"largest buffer_size, or {FLEET_STEPS_PER_VERSION} from a learner that sends none)")
     ap.add_argument("--fleet-actors", type=int, default=None,
                     help="actors in the whole run, over every machine, that share that budget "
                          "(default: --num-actors, i.e. this machine's only)")
@@ -100,12 +101,13 @@ def main(argv: list[str] | None = None) -> int:
         prefix = args.actor_prefix or user or _prefix()
         if args.num_actors < 1 or args.envs_per_actor < 1:
             raise ValueError("--num-actors and --envs-per-actor must be >= 1")
-        if args.fleet_steps_per_version < 0 or args.pace_patience <= 0:
+        if (args.fleet_steps_per_version is not None and args.fleet_steps_per_version < 0) or args.pace_patience <= 0:
             raise ValueError("--fleet-steps-per-version must be >= 0 and --pace-patience > 0")
         fleet = args.fleet_actors if args.fleet_actors is not None else args.num_actors
         if fleet < args.num_actors:
             raise ValueError(f"--fleet-actors {fleet} is fewer than this machine's --num-actors {args.num_actors}")
-        share = fleet_share(args.fleet_steps_per_version, fleet, args.envs_per_actor * args.horizon)
+        share = (None if args.fleet_steps_per_version is None
+                 else fleet_share(args.fleet_steps_per_version, fleet, args.envs_per_actor * args.horizon))
         validate_run_id(args.run_id)
         ids = [validate_actor_id(f"{prefix}-{i}") for i in range(args.num_actors)]
         if user is not None:
@@ -121,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = [ActorOptions(actor_id=aid, run_id=args.run_id, connect=connect,
                          envs=args.envs_per_actor, seed=base_seed + 101 * i, horizon=args.horizon,
                          auth=args.auth, tls=args.tls, status_every_s=args.status_every,
-                         steps_per_version=share, pace_patience_s=args.pace_patience,
+                         steps_per_version=share, fleet_actors=fleet, pace_patience_s=args.pace_patience,
                          env_flags=env_flags(args))
             for i, aid in enumerate(ids)]
     procs = [None] * len(opts)

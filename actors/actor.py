@@ -4,7 +4,7 @@ Life cycle: open a session (this process was started with spawn), declare the li
 token ``alive/<actor_id>``, fetch the latest weights from the learner's queryable (retrying
 while the learner is away), then loop: adopt newer weights from the publisher, collect one
 time horizon, publish each segment (BLOCK + RELIABLE), publish a status now and then.
-After ``steps_per_version`` samples (its share of the fleet's) of the agent the learner is short of
+After its share of the fleet's pace (the learner's ask, in every weights message) of samples of the agent the learner is short of
 (`actors.pacing.stage_progress`) on one policy version it waits for the next
 (`actors.pacing.VersionPacer`), so what it sends is still fresh when the learner reads it.
 While no learner is subscribed the actor waits instead of stepping, keeping its envs and
@@ -36,9 +36,11 @@ class ActorOptions:
     tls: str | None = None      # YAML: root_ca, cert, key, mtls
     status_every_s: float = 5.0
     connect_check_s: float = 3.0  # say "no session with ..." after this long without a transport
-    # flow control (actors/pacing.py): env steps this actor collects per policy version before
-    # waiting for the next (0: no limit), and how long it waits at most
-    steps_per_version: int = 6144   # this actor's share of the fleet's budget
+    # flow control (actors/pacing.py): samples this actor collects per policy version before
+    # waiting for the next (0: no limit; None: its share, over fleet_actors, of the pace the
+    # learner's weights ask for, i.e. 1.5 of the run's buffers), and how long it waits at most
+    steps_per_version: int | None = None
+    fleet_actors: int = 1            # actors sharing the learner's pace (this machine's, by default)
     pace_patience_s: float = 30.0
     weights_query_after_s: float = 2.0  # a pacing wait this long queries the latest weights (a message may be dropped)
     # what this actor's command line said of the env (EnvConfig fields; empty: nothing). The env
@@ -76,6 +78,10 @@ class Actor:
         self.weights_queried = 0     # weights fetched by a query during a long pacing wait
         self._weights_log = LineBudget(per_window=3)  # a flood of bad weights writes 3 lines a minute
         self.weights_arrived = threading.Event()  # wakes a pacing wait
+        from actors.pacing import FLEET_STEPS_PER_VERSION, VersionPacer
+        # until the learner's pace arrives (a learner that sends none), the paper's buffers' budget
+        first = opts.steps_per_version if opts.steps_per_version is not None else self._share(FLEET_STEPS_PER_VERSION)
+        self.pacer = VersionPacer(first, opts.pace_patience_s)
 
     def _on_weights(self, sample) -> None:
         """On a Zenoh thread. Only the newest message is kept (one payload, at most the weights
@@ -125,6 +131,19 @@ class Actor:
         self._env_seen = (msg.env, env)
         return env
 
+    def _share(self, fleet_total: int) -> int:
+        from actors.pacing import fleet_share
+        return fleet_share(fleet_total, self.opts.fleet_actors, self.opts.envs * self.opts.horizon)
+
+    def _follow_pace(self, pace: int | None) -> None:
+        """Budget this actor's pacing by the learner's ask, unless its command line fixed one."""
+        if self.opts.steps_per_version is None and pace is not None:
+            budget = self._share(pace)
+            if budget != self.pacer.budget:
+                log.info("%s: pacing at %d samples per policy version (the learner's %d over %d actors)",
+                         self.opts.actor_id, budget, pace, self.opts.fleet_actors)
+                self.pacer.budget = budget
+
     def _adopt(self) -> bool:
         """Install the newest weights received, if any, building (or, when the learner's env
         changed, rebuilding) the envs first. A message that fails the wire check, carries an
@@ -170,6 +189,7 @@ class Actor:
         # any other version is adopted: after a learner restart from a checkpoint it may be lower
         self.col.set_weights(states, msg.version, msg.stage)
         self.version = msg.version
+        self._follow_pace(msg.pace)
         return True
 
     def _drop_weights(self, reason: str, detail: str) -> None:
@@ -191,9 +211,9 @@ class Actor:
         from minesar.wire.security import zenoh_config
         from minesar.wire.session import declare_publisher, get_latest, open_session, wait_connected
         from minesar.wire.topics import alive_key, stats_key, traj_key, weights_key
-        from actors.pacing import VersionPacer, stage_progress
+        from actors.pacing import stage_progress
         o = self.opts
-        pacer = VersionPacer(o.steps_per_version, o.pace_patience_s)
+        pacer = self.pacer
         zc = zenoh_config(connect=o.connect, auth_credentials=o.auth, tls=o.tls)
         from minesar.wire.messages import MAX_MESSAGE_BYTES
         zc.rx_max_message_bytes = MAX_MESSAGE_BYTES["weights"] + 2**20  # nothing larger is reassembled

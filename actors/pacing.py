@@ -18,8 +18,8 @@ alive from their liveliness tokens does not work: peers see only the learner's, 
 other's (tried: every actor counted itself alone). When actors outpace the learner, a fleet
 budget of k updates per version has up to 1 - 1/k of what it sends dropped as stale; k = 1
 would serialise collection and updates and starve the learner whenever some of a version's
-data is lost (a killed actor). The default is k = 1.5 with the paper's buffer (6144 env
-steps): at most a third stale, and a third of a version's data can be lost before the
+data is lost (a killed actor). The learner asks for k = 1.5 of its largest buffer in every
+weights message (``pace``; 6144 with the paper's 4096), so the budget follows the run's config: at most a third stale, and a third of a version's data can be lost before the
 learner waits for the actors' patience. The soaks that measured each of these (stale shares
 with and without pacing, per budget) are in docs/distributed.md (its messages section on
 BLOCK and pacing, and "Soak").
@@ -32,7 +32,8 @@ from typing import Callable, Hashable, Mapping
 from minesar.sim.spec import stage_agents
 
 
-# 1.5 updates of the paper's buffer (4096 samples per agent) for the whole fleet
+# 1.5 updates of the paper's buffer (4096 samples per agent) for the whole fleet: the budget
+# until a learner's weights say otherwise (one that sends no pace)
 FLEET_STEPS_PER_VERSION = 6144
 
 

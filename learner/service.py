@@ -26,6 +26,7 @@ port can then feed the learner data.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 import signal
@@ -48,6 +49,9 @@ from minesar.wire.messages import MAX_MESSAGE_BYTES
 from minesar.wire.topics import alive_sub_key, parse_actor_key, parse_traj_key, traj_sub_key, weights_key, stats_sub_key
 
 log = logging.getLogger("minesar.learner")
+# What the learner asks its fleet to collect per policy version (the weights' ``pace``; the
+# actors' flow control, actors/pacing.py, says why 1.5): in updates of its largest buffer
+UPDATES_PER_VERSION = 1.5
 # Fault injection for the soak (scripts/soak.sh), off unless this variable is "1": SIGUSR1 makes
 # the learner publish one weights message whose tensors do not fit the network (as a learner
 # holding such weights would); actors must drop it, count it and keep their policy.
@@ -142,6 +146,13 @@ class LearnerService:
         """One update's worth of segments: both agents' buffers over the shortest time horizon."""
         horizon = min(c.time_horizon for c in cfg.agents.values())
         return max(16, sum(c.buffer_size for c in cfg.agents.values()) // max(horizon, 1))
+
+    @staticmethod
+    def fleet_pace(cfg: TrainerConfig) -> int:
+        """Samples the whole fleet collects per policy version: 1.5 updates of the largest buffer
+        (6144 for the paper's 4096). Sent in every weights message, so actors follow this run's
+        buffers; a fixed budget below one buffer made every update wait out the actors' patience."""
+        return math.ceil(UPDATES_PER_VERSION * max(c.buffer_size for c in cfg.agents.values()))
 
     # ------------------------------------------------------------------ zenoh callbacks (other threads)
     def _on_traj(self, sample) -> None:
@@ -297,7 +308,8 @@ class LearnerService:
     # ------------------------------------------------------------------ main loop
     def _publish_weights(self) -> None:
         agents = {a: to_wire(st) for a, st in self.core.policy_states().items()}
-        self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents, env=self._env_wire)
+        self._latest = encode_weights(self.run_id, self.core.version, self.core.stage, agents, env=self._env_wire,
+                                     pace=self.fleet_pace(self.cfg))
         t = time.monotonic()
         self.weights_pub.put(self._latest)
         self.weights_put_max_s = max(self.weights_put_max_s, time.monotonic() - t)  # a stalled subscriber shows here

@@ -9,7 +9,8 @@ arrays travel as `minesar.wire.arrays` maps. Kinds:
   timeout, success}])
 - ``weights`` the learner's policy (run_id, version, stage, agents{agent: {net{name: array},
   net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip]}, obs_norm{mean, var, count}}},
-  env: the run's env as `EnvConfig.to_wire` gives it, or nil);
+  env: the run's env as `EnvConfig.to_wire` gives it, or nil; pace: the samples the whole fleet
+  collects per policy version, the learner's ask from its buffer sizes, or nil);
   the net must be exactly the declared network (`net_layout`: every tensor's name, shape and
   dtype float32, from net_kwargs and the agent's spaces), so a message that passes the wire
   check always loads into a policy
@@ -64,7 +65,7 @@ TRAJ_ARRAYS: tuple[str, ...] = SEGMENT_ARRAYS
 _EPISODE_KEYS: tuple[str, ...] = ("agent", "ret", "length", "arrived", "collided", "timeout", "success")
 _KEYS = {
     "traj": frozenset(("v", "kind", "run_id", "actor_id", "agent", "policy_version", "stage", "arrays", "episodes")),
-    "weights": frozenset(("v", "kind", "run_id", "version", "stage", "agents", "env")),
+    "weights": frozenset(("v", "kind", "run_id", "version", "stage", "agents", "env", "pace")),
     "status": frozenset(("v", "kind", "run_id", "actor_id", "env_steps", "episodes", "sps",
                          "policy_version", "time", "extra")),
 }
@@ -104,6 +105,11 @@ class WeightsMessage:
     # the run's env (minesar.sim.env_config.EnvConfig.to_wire): actors build their envs from it.
     # Checked here as plain data only; the actor validates it as an EnvConfig.
     env: dict[str, Any] | None = None
+    # samples of the agent the learner is short of that the whole fleet collects per policy
+    # version (actors.pacing): the learner sizes it from its own buffers, so a config with larger
+    # buffers does not leave the actors waiting out their patience for every update. nil: the
+    # actors' own default.
+    pace: int | None = None
 
 
 @dataclass
@@ -479,7 +485,8 @@ def _as_agent_weights(agent: str, w: AgentWeights | Mapping[str, Any]) -> AgentW
 
 def encode_weights(run_id: str, version: int, stage: int,
                    agents: Mapping[str, AgentWeights | Mapping[str, Any]], *,
-                   env: Mapping[str, Any] | None = None, max_bytes: int | None = None) -> bytes:
+                   env: Mapping[str, Any] | None = None, pace: int | None = None,
+                   max_bytes: int | None = None) -> bytes:
     """Encode the policy of each agent in ``agents`` (`AgentWeights` or a map with
     ``net`` {name: array}, ``net_kwargs`` {...}, ``obs_norm`` {mean, var, count}).
     Net values that are not numpy arrays go through ``np.asarray`` (CPU tensors work)."""
@@ -505,8 +512,15 @@ def encode_weights(run_id: str, version: int, stage: int,
         }
     obj = {"v": SCHEMA_VERSION, "kind": "weights", "run_id": run_id,
            "version": _int(version, "version"), "stage": _stage(stage), "agents": out,
-           "env": _env_map(env)}
+           "env": _env_map(env), "pace": _pace(pace)}
     return _pack(obj, "weights", max_bytes)
+
+
+MAX_PACE = 2**31 - 1
+
+
+def _pace(pace: Any) -> int | None:
+    return None if pace is None else _int(pace, "weights.pace", 0, MAX_PACE)
 
 
 def _env_map(env: Any) -> dict[str, Any] | None:
@@ -553,7 +567,8 @@ def decode_weights(data: bytes, run_id: str | None = None, *,
         )
         _check_agent_weights(agent, net, norm, kwargs)
         agents[agent] = AgentWeights(net=net, net_kwargs=kwargs, obs_norm=norm)
-    return WeightsMessage(run_id=rid, version=version, stage=stage, agents=agents, env=_env_map(obj["env"]))
+    return WeightsMessage(run_id=rid, version=version, stage=stage, agents=agents, env=_env_map(obj["env"]),
+                         pace=_pace(obj["pace"]))
 
 
 # --------------------------------------------------------------------------- status

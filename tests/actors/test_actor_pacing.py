@@ -80,7 +80,7 @@ def test_cli_flags_and_refusals(capsys):
     args = build_parser().parse_args(["--run-id", "r", "--fleet-steps-per-version", "2048", "--pace-patience", "5",
                                       "--fleet-actors", "4"])
     assert (args.fleet_steps_per_version, args.pace_patience, args.fleet_actors) == (2048, 5.0, 4)
-    assert build_parser().parse_args(["--run-id", "r"]).fleet_steps_per_version == 6144
+    assert build_parser().parse_args(["--run-id", "r"]).fleet_steps_per_version is None  # the learner's pace
     assert main(["--run-id", "r", "--fleet-steps-per-version", "-1"]) == 2
     assert "--fleet-steps-per-version" in capsys.readouterr().err
     assert main(["--run-id", "r", "--num-actors", "3", "--fleet-actors", "2"]) == 2

@@ -39,7 +39,7 @@ class FakeCollector:
         self.stage = stage
 
 
-def weights(version: int, hidden: int = 16, env=None) -> bytes:
+def weights(version: int, hidden: int = 16, env=None, pace=None) -> bytes:
     cfg = default_config()
     agents = {}
     for a in ("uav", "ugv"):
@@ -47,7 +47,7 @@ def weights(version: int, hidden: int = 16, env=None) -> bytes:
         ac.hidden_units = hidden
         ac.curiosity_enabled = False
         agents[a] = to_wire(AgentTrainer(a, ac, cfg).policy_state(1))
-    return encode_weights("t", version, 1, agents, env=env)
+    return encode_weights("t", version, 1, agents, env=env, pace=pace)
 
 
 def poison(data: bytes, fn) -> bytes:
@@ -152,3 +152,27 @@ def test_a_learner_that_sends_no_env_leaves_the_actor_flags_in_charge():
                   make_collector=FakeCollector)
     actor._pending = weights(1, env=None)
     assert actor._adopt() and actor.col.env_config.layout == "complex"
+
+
+def test_the_actor_paces_by_the_learners_ask_unless_its_command_line_fixed_a_budget():
+    # two actors on this machine share the learner's 15360 (1.5 x a 10240 buffer); a fixed
+    # 6144 below one buffer made every update wait out the actors' patience
+    actor = Actor(ActorOptions(actor_id="a-0", run_id="t", connect=[], envs=4, horizon=64, fleet_actors=2),
+                  make_collector=FakeCollector)
+    assert actor.pacer.budget == 3072             # before any weights: the paper's 6144, shared
+    actor._pending = weights(1, pace=15360)
+    assert actor._adopt() and actor.pacer.budget == 7680
+    actor._pending = weights(2)                   # a learner that sends no pace: the budget stays
+    assert actor._adopt() and actor.pacer.budget == 7680
+    fixed = Actor(ActorOptions(actor_id="a-1", run_id="t", connect=[], steps_per_version=2048),
+                  make_collector=FakeCollector)
+    fixed._pending = weights(1, pace=15360)
+    assert fixed._adopt() and fixed.pacer.budget == 2048
+
+
+def test_the_learner_asks_for_one_and_a_half_of_its_largest_buffer():
+    from learner.service import LearnerService
+    cfg = default_config()
+    assert LearnerService.fleet_pace(cfg) == 6144
+    cfg.agents["ugv"].buffer_size = 10240
+    assert LearnerService.fleet_pace(cfg) == 15360

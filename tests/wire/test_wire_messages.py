@@ -148,6 +148,20 @@ def test_weights_round_trip_bit_identical():
         assert got.net_kwargs == w.net_kwargs
 
 
+def test_weights_pace_round_trips_and_bad_values_are_refused():
+    agents = make_agents()
+    assert decode_weights(encode_weights(RUN, 1, 1, agents), RUN).pace is None
+    assert decode_weights(encode_weights(RUN, 1, 1, agents, pace=15360), RUN).pace == 15360
+    for bad, reason in ((-1, "value"), (2**40, "value"), (1.5, "type"), (True, "type"), ("6144", "type")):
+        with pytest.raises(WireError) as e:
+            encode_weights(RUN, 1, 1, agents, pace=bad)
+        assert e.value.reason == reason, bad
+        forged = F.rewrite(encode_weights(RUN, 1, 1, agents), lambda o, b=bad: o.update(pace=b))
+        with pytest.raises(WireError) as e:
+            decode_weights(forged, RUN)
+        assert e.value.reason == reason, bad
+
+
 def test_weights_accepts_plain_maps_and_one_agent():
     w = make_agents()["uav"]
     plain = {"uav": {"net": w.net, "net_kwargs": dict(w.net_kwargs),
