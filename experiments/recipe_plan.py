@@ -53,10 +53,24 @@ VARIANTS: tuple[Variant, ...] = (
     # larger batches, the practitioners' lever when seeds disagree: ML-Agents' PPO defaults, which the
     # paper's ML-Agents 0.28 ran (buffer 10240 samples per update, minibatch 1024; the recipe's 4096 /
     # 512 were sized for updates every few thousand steps on 2 cores). 2.5 x fewer updates, each on
-    # 2.5 x the samples: lower-variance advantages (normalised over the buffer) and gradients
+    # 2.5 x the samples: lower-variance advantages (normalised over the buffer) and gradients.
+    # Stopped after its first two seeds, both misses (docs/learning.md, session 11): stage 1 took
+    # 2.4-2.5 M env steps, leaving the UGV 0.5 M
     Variant("ml-agents-batch", "recipe + ML-Agents' batch sizes (buffer 10240, minibatch 1024)",
             {"agents.uav.buffer_size": 10240, "agents.uav.batch_size": 1024,
              "agents.ugv.buffer_size": 10240, "agents.ugv.batch_size": 1024}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # the frame the positions are read in, redrawn: both vehicles' position estimates shifted by one
+    # offset per episode (x and y uniform in +-2 m; minesar.sim.vehicle_noise position_offset_m), every
+    # other vehicle range nominal. Both observations carry the vehicle's world position, which only
+    # original's geometry gives a meaning; a policy that steers by it flies original's lines on
+    # complex's twice-as-wide tunnel (docs/learning.md, session 10: the UAV on one side of it). With
+    # the origin redrawn, where the walls are is told by the lidar alone. The geometry is original's,
+    # and a real vehicle's LOCAL_POSITION_NED origin is wherever its estimator started
+    Variant("frame-offset", "recipe + the position estimates' origin redrawn (+-2 m)",
+            {"env.randomize_vehicle": True,
+             "env.vehicle_ranges": {"lidar_noise_m": 0.0, "lidar_dropout": 0.0, "mass_jitter": 0.0,
+                                    "rate_tau_s": [0.05, 0.05], "latency_steps": 0,
+                                    "position_offset_m": [2.0, 2.0]}}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

@@ -454,15 +454,24 @@ class MineEnv(ParallelEnv):
             ranges, _ = self._sense(ranges, L.ugv_lidar_range)
         return (ranges,)
 
+    def _estimated_xy(self, x: float, y: float) -> tuple[float, float]:
+        """A world (x, y) as the vehicles' position estimates read it: shifted by this episode's
+        frame offset (both vehicles share the frame, so vectors between them do not move)."""
+        if self.vehicle is None:
+            return x, y
+        ox, oy = self.vehicle.position_offset
+        return x + ox, y + oy
+
     def _observe(self, agent: str) -> np.ndarray:
         if agent == "uav":
             u = self.uav
             forward, down, victim = self._ranges("uav")
-            return uav_observation(forward, down, victim, (u.x, u.y, u.altitude), (u.qw, u.qx, u.qy, u.qz),
-                                   self.uav_prev_action)
+            return uav_observation(forward, down, victim, (*self._estimated_xy(u.x, u.y), u.altitude),
+                                   (u.qw, u.qx, u.qy, u.qz), self.uav_prev_action)
         g, u = self.ugv, self.uav
         (ranges,) = self._ranges(agent)
-        return ugv_observation(ranges, (g.x, g.y), g.yaw, (u.x, u.y), self.ugv_prev_action)
+        return ugv_observation(ranges, self._estimated_xy(g.x, g.y), g.yaw, self._estimated_xy(u.x, u.y),
+                               self.ugv_prev_action)
 
     def sensors(self, agent: str) -> UAVReadings | UGVReadings:
         """What ``agent``'s sensors and estimator read now, in metres and radians: the readings its
@@ -480,13 +489,13 @@ class MineEnv(ParallelEnv):
                 forward_ranges_m=_metres(forward, fr), forward_max_range_m=fr,
                 down_ranges_m=_metres(down, dr), down_max_range_m=dr,
                 down_victim=tuple(bool(v > 0.5) for v in victim),
-                position_m=(u.x, u.y, u.z), velocity_m_s=(u.vx, u.vy, u.vz), quaternion=(w, x, y, z),
+                position_m=(*self._estimated_xy(u.x, u.y), u.z), velocity_m_s=(u.vx, u.vy, u.vz), quaternion=(w, x, y, z),
                 body_rates_rad_s=(u.p, u.q, u.r),
                 roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw)
         (ranges,) = self._ranges(agent)
         g, lr = self.ugv, L.ugv_lidar_range
         c, s = math.cos(g.yaw), math.sin(g.yaw)
-        return UGVReadings(ranges_m=_metres(ranges, lr), max_range_m=lr, position_m=(g.x, g.y, 0.0),
+        return UGVReadings(ranges_m=_metres(ranges, lr), max_range_m=lr, position_m=(*self._estimated_xy(g.x, g.y), 0.0),
                            velocity_m_s=(g.speed * c, g.speed * s, 0.0), yaw_rad=g.yaw, forward_speed_m_s=g.speed)
 
     @property

@@ -1,5 +1,6 @@
 """What a real vehicle varies that the nominal simulator does not: sensor noise and dropouts,
-mass (so the thrust that hovers), the rate loop's lag and control latency.
+mass (so the thrust that hovers), the rate loop's lag and control latency, and where the local
+frame's origin lies.
 
 `VehicleRandomization` holds the ranges; `draw` picks one vehicle per episode. The env applies
 it (``MineEnv(vehicle_randomization=...)``): ranges get Gaussian noise and beams drop out
@@ -7,7 +8,10 @@ it (``MineEnv(vehicle_randomization=...)``): ranges get Gaussian noise and beams
 mass is the nominal one times the drawn factor while its commands still assume the nominal
 mass (hover thrust off by the same factor, as with a battery or payload the autopilot does
 not know about); its rate loop lags by the drawn time constant; its commands take effect the
-drawn number of control steps late. ``scaled(k)`` widens every range by k, for the fall-off
+drawn number of control steps late; with ``position_offset_m`` set, both vehicles' position
+estimates read the world shifted by one drawn (x, y) offset (a real vehicle's LOCAL_POSITION_NED
+origin is wherever its estimator was told the frame starts, not the simulator's mine entrance;
+positions relative to each other, such as the UGV's vector to the UAV, do not move). ``scaled(k)`` widens every range by k, for the fall-off
 curves of ``experiments.dr_falloff`` (k > 1 is outside what training saw).
 
 Pure numpy: ``minesar.sim`` knows nothing of torch or zenoh.
@@ -18,6 +22,10 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
+
+
+# the optional pair fields: absent from a record when None, so older runs' records stay as they were
+_OPTIONAL_PAIRS = ("rate_delay_s", "yaw_rate_tau_s", "position_offset_m")
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,10 @@ class VehicleRandomization:
     # the yaw rate's own lag (s), drawn in this range; None = the yaw axis lags as roll and pitch
     # (rate_tau_s). Drawn last and only when set, as rate_delay_s
     yaw_rate_tau_s: tuple[float, float] | None = None
+    # half-widths (m) of the local frame's origin offset along the tunnel (x) and across it (y),
+    # one offset per episode shared by both vehicles; None = the world's origin (drawn last and only
+    # when set, as rate_delay_s)
+    position_offset_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for f in ("lidar_noise_m", "lidar_dropout", "mass_jitter"):
@@ -48,9 +60,11 @@ class VehicleRandomization:
         self._range("rate_delay_s", lambda lo, hi: 0.0 <= lo <= hi < 0.1,
                     "0 <= low <= high < 0.1 s (a control step; longer is latency_steps)")
         self._range("yaw_rate_tau_s", lambda lo, hi: 0.0 <= lo <= hi <= 2.0, "0 <= low <= high <= 2 s")
+        self._range("position_offset_m", lambda x, y: 0.0 <= x <= 50.0 and 0.0 <= y <= 50.0,
+                    "[x, y] half-widths in 0..50 m")
 
     def _range(self, name: str, ok, want: str, optional: bool = True) -> None:
-        """A [low, high] field made a float pair, or ValueError naming it and what it wants; an
+        """A [low, high] (or [x, y]) field made a float pair, or ValueError naming it and what it wants; an
         optional one may be None (not drawn)."""
         value = getattr(self, name)
         if value is None and optional:
@@ -78,12 +92,14 @@ class VehicleRandomization:
             mass_jitter=min(self.mass_jitter * k, 0.9),
             rate_tau_s=(max(0.0, nominal_tau - (nominal_tau - lo) * k), nominal_tau + (hi - nominal_tau) * k),
             latency_steps=int(round(self.latency_steps * k)), rate_delay_s=self.rate_delay_s,
-            yaw_rate_tau_s=self.yaw_rate_tau_s)
+            yaw_rate_tau_s=self.yaw_rate_tau_s,
+            position_offset_m=None if self.position_offset_m is None
+            else (self.position_offset_m[0] * k, self.position_offset_m[1] * k))
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["rate_tau_s"] = list(self.rate_tau_s)
-        for f in ("rate_delay_s", "yaw_rate_tau_s"):
+        for f in _OPTIONAL_PAIRS:
             if d[f] is None:
                 del d[f]                # the records of runs before it stay as they were
             else:
@@ -96,7 +112,7 @@ class VehicleRandomization:
         extra = set(d) - known
         if extra:
             raise ValueError(f"VehicleRandomization: unknown fields {sorted(extra)}")
-        return cls(**{k: (tuple(v) if k in ("rate_tau_s", "rate_delay_s", "yaw_rate_tau_s") and v is not None else v)
+        return cls(**{k: (tuple(v) if k in ("rate_tau_s", *_OPTIONAL_PAIRS) and v is not None else v)
                       for k, v in d.items()})
 
     def draw(self, rng: np.random.Generator) -> "EpisodeVehicle":
@@ -109,7 +125,10 @@ class VehicleRandomization:
             latency=int(rng.integers(0, self.latency_steps + 1)) if self.latency_steps else 0,
             # drawn last, and only when set, so the draws of earlier configs do not move
             rate_delay=0.0 if self.rate_delay_s is None else float(rng.uniform(*self.rate_delay_s)),
-            yaw_rate_tau=None if self.yaw_rate_tau_s is None else float(rng.uniform(*self.yaw_rate_tau_s)))
+            yaw_rate_tau=None if self.yaw_rate_tau_s is None else float(rng.uniform(*self.yaw_rate_tau_s)),
+            position_offset=(0.0, 0.0) if self.position_offset_m is None
+            else (float(rng.uniform(-self.position_offset_m[0], self.position_offset_m[0])),
+                  float(rng.uniform(-self.position_offset_m[1], self.position_offset_m[1]))))
 
 
 @dataclass(frozen=True)
@@ -123,6 +142,7 @@ class EpisodeVehicle:
     latency: int
     rate_delay: float = 0.0   # s, dead time within a step
     yaw_rate_tau: float | None = None   # s, the yaw rate's own lag; None = rate_tau
+    position_offset: tuple[float, float] = (0.0, 0.0)   # m, added to both vehicles' x, y estimates
 
     def corrupt(self, ranges, max_range: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Normalised ranges (1 = nothing within ``max_range`` metres) as this vehicle's sensor

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from minesar.sim.env import make_env
-from minesar.sim.spec import UAV_OBS_SLICES
+from minesar.sim.spec import UAV_OBS_SLICES, UGV_OBS_SLICES
 from minesar.sim.vehicle_noise import VehicleRandomization
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -179,3 +179,52 @@ def test_the_yaw_lag_is_drawn_only_when_its_range_is_set_and_reaches_the_dynamic
     assert env.dyn.params.yaw_rate_tau == env.vehicle.yaw_rate_tau and env.dyn.params.rate_tau == env.vehicle.rate_tau
     env, _ = env_where(old, lambda v: True)
     assert env.dyn.params.yaw_rate_tau is None
+
+
+ONLY_OFFSET = VehicleRandomization(0.0, 0.0, 0.0, (0.05, 0.05), 0, position_offset_m=(3.0, 2.0))
+
+
+def test_the_frame_offset_is_drawn_only_when_its_range_is_set():
+    old = VehicleRandomization(yaw_rate_tau_s=(0.05, 0.45))
+    new = VehicleRandomization(yaw_rate_tau_s=(0.05, 0.45), position_offset_m=(3.0, 2.0))
+    a, b = old.draw(np.random.default_rng(5)), new.draw(np.random.default_rng(5))
+    assert a.position_offset == (0.0, 0.0)
+    assert abs(b.position_offset[0]) <= 3.0 and abs(b.position_offset[1]) <= 2.0 and b.position_offset != (0.0, 0.0)
+    assert (a.lidar_sigma, a.dropout, a.mass_factor, a.rate_tau, a.latency, a.rate_delay, a.yaw_rate_tau) == \
+        (b.lidar_sigma, b.dropout, b.mass_factor, b.rate_tau, b.latency, b.rate_delay, b.yaw_rate_tau)
+    assert "position_offset_m" not in old.to_dict() and new.to_dict()["position_offset_m"] == [3.0, 2.0]
+    assert VehicleRandomization.from_dict(new.to_dict()) == new
+    assert new.scaled(2.0).position_offset_m == (6.0, 4.0)
+    for bad in ((-1.0, 2.0), (3.0,), "3", (3.0, 80.0)):
+        with pytest.raises(ValueError, match="position_offset_m"):
+            VehicleRandomization(position_offset_m=bad)
+
+
+def test_the_frame_offset_moves_both_position_estimates_and_nothing_else():
+    env, seed = env_where(ONLY_OFFSET, lambda v: abs(v.position_offset[0]) > 1.0 and abs(v.position_offset[1]) > 0.5,
+                          stage=2)
+    ox, oy = env.vehicle.position_offset
+    clean = make_env("original", stage=2)
+    clean.reset(seed=seed)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        acts = {"uav": rng.uniform(-0.3, 0.3, 4).astype(np.float32), "ugv": int(rng.integers(8))}
+        o, r, *_ = env.step(acts)
+        oc, rc, *_ = clean.step(acts)
+        if set(o) != {"uav", "ugv"}:
+            break
+        assert r == rc                                              # the world and its rewards are the same
+        assert (env.uav.x, env.uav.y) == (clean.uav.x, clean.uav.y)
+        pos = UAV_OBS_SLICES["position"]
+        np.testing.assert_allclose(o["uav"][pos], oc["uav"][pos] + np.float32([ox, oy, 0.0]), atol=1e-5)
+        mask = np.ones(o["uav"].shape, bool)
+        mask[pos] = False
+        np.testing.assert_array_equal(o["uav"][mask], oc["uav"][mask])
+        ugv_pos = UGV_OBS_SLICES["position"]
+        np.testing.assert_allclose(o["ugv"][ugv_pos], oc["ugv"][ugv_pos] + np.float32([ox, oy]), atol=1e-5)
+        mask = np.ones(o["ugv"].shape, bool)
+        mask[ugv_pos] = False
+        np.testing.assert_allclose(o["ugv"][mask], oc["ugv"][mask], atol=1e-5)  # the vector to the UAV stays
+    uav, ugv = env.sensors("uav"), env.sensors("ugv")
+    assert uav.position_m[:2] == pytest.approx((env.uav.x + ox, env.uav.y + oy))
+    assert ugv.position_m[:2] == pytest.approx((env.ugv.x + ox, env.ugv.y + oy))
