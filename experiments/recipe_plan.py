@@ -21,6 +21,17 @@ class Variant:
     launch_args: tuple[str, ...] = field(default=())  # extra scripts/launch_local.sh options
 
 
+# the UAV's curiosity made to work (candidate live-icm, below, says why)
+LIVE_UAV_ICM: dict[str, Any] = {
+    "agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
+    "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear"}
+# the position estimates' origin redrawn, every other vehicle range nominal (candidate frame-offset)
+FRAME_OFFSET: dict[str, Any] = {
+    "env.randomize_vehicle": True,
+    "env.vehicle_ranges": {"lidar_noise_m": 0.0, "lidar_dropout": 0.0, "mass_jitter": 0.0,
+                           "rate_tau_s": [0.05, 0.05], "latency_steps": 0, "position_offset_m": [2.0, 2.0]}}
+
+
 VARIANTS: tuple[Variant, ...] = (
     Variant("recipe", "PPO2-ICM, MineSAR recipe", {}, tuple(range(10))),
     Variant("no-icm", "PPO2 without ICM, same recipe",
@@ -48,8 +59,7 @@ VARIANTS: tuple[Variant, ...] = (
     # reward), the reward divided by its return's std (Burda et al. 2018) at strength 1.0 in the
     # value heads' units (about a tenth of the extrinsic advantage's std), decaying to 0 over the run
     Variant("live-icm", "recipe + the UAV's curiosity made to work (ICM without prev_action, normalised, decaying)",
-            {"agents.uav.curiosity_inputs": "without_prev_action", "agents.uav.curiosity_normalize": True,
-             "agents.uav.curiosity_strength": 1.0, "agents.uav.curiosity_schedule": "linear"}, tuple(range(10))),
+            LIVE_UAV_ICM, tuple(range(10))),
     # larger batches, the practitioners' lever when seeds disagree: ML-Agents' PPO defaults, which the
     # paper's ML-Agents 0.28 ran (buffer 10240 samples per update, minibatch 1024; the recipe's 4096 /
     # 512 were sized for updates every few thousand steps on 2 cores). 2.5 x fewer updates, each on
@@ -67,10 +77,11 @@ VARIANTS: tuple[Variant, ...] = (
     # the origin redrawn, where the walls are is told by the lidar alone. The geometry is original's,
     # and a real vehicle's LOCAL_POSITION_NED origin is wherever its estimator started
     Variant("frame-offset", "recipe + the position estimates' origin redrawn (+-2 m)",
-            {"env.randomize_vehicle": True,
-             "env.vehicle_ranges": {"lidar_noise_m": 0.0, "lidar_dropout": 0.0, "mass_jitter": 0.0,
-                                    "rate_tau_s": [0.05, 0.05], "latency_steps": 0,
-                                    "position_offset_m": [2.0, 2.0]}}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+            FRAME_OFFSET, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # frame-offset with the UAV's curiosity of live-icm, which got stage 1 through on all five of its
+    # seeds (the recipe's seed 9 included) and lost complex at the wide fork
+    Variant("frame-offset-icm", "recipe + the origin redrawn (+-2 m) + the UAV's curiosity made to work",
+            {**FRAME_OFFSET, **LIVE_UAV_ICM}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
