@@ -82,6 +82,14 @@ VARIANTS: tuple[Variant, ...] = (
     # seeds (the recipe's seed 9 included) and lost complex at the wide fork
     Variant("frame-offset-icm", "recipe + the origin redrawn (+-2 m) + the UAV's curiosity made to work",
             {**FRAME_OFFSET, **LIVE_UAV_ICM}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # the victim anywhere from its branch's mouth to 12 m down it (the protocol's +-1.5 m around 6.5 m
+    # widened to +-5.5 m; jitter_layout keeps it inside the branch, so 3.6-12 m). On original the UAV
+    # sees both victim places from the fork (the layout's own note), so it never has to choose a branch,
+    # look, and turn back; complex asks exactly that, and its outcome swings between neighbouring
+    # checkpoints as the UAV's choice at the fork flips (docs/learning.md, session 12). A victim past
+    # 8 m cannot be seen from the fork: the UAV must search a branch and come back out of the wrong one
+    Variant("deep-victim", "recipe + the victim 3.6-12 m down its branch (protocol: 5-8 m)",
+            {"env.ranges.victim_distance_jitter": 5.5}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
