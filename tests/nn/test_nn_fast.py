@@ -11,6 +11,11 @@ from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import Policy, make_policy_state
 from minesar.sim.spec import ACTION_SPECS, OBS_DIM
 
+# numpy's BLAS and torch sum the same float32 products in different orders, and the orders move
+# with library builds and thread counts (measured: up to 3.2e-5 on heads of magnitude ~40 here,
+# numpy 2.4.6, torch 2.13). A wrong layer, bias or gate differs by O(0.1-1), far above this
+ATOL = 1e-4
+
 
 def _trained_like(agent: str, seed: int) -> ActorCritic:
     """A network with non-trivial weights (a fresh policy head is ~0 and hides errors)."""
@@ -36,20 +41,20 @@ def test_numpy_head_and_logp_match_torch(agent: str, n: int) -> None:
         ref_logp = m.log_prob(dist, torch.from_numpy(a)).numpy()
     head = fast.head(x)
     if ACTION_SPECS[agent].is_continuous:
-        np.testing.assert_allclose(head, ref_head.numpy(), atol=1e-5, rtol=1e-5)
+        np.testing.assert_allclose(head, ref_head.numpy(), atol=ATOL, rtol=1e-5)
         assert a.dtype == np.float32 and a.shape == (n, 4)
     else:  # logits are defined up to a constant: compare log-softmax
         z = head - head.max(-1, keepdims=True)
         np.testing.assert_allclose(z - np.log(np.exp(z).sum(-1, keepdims=True)), ref_head.numpy(),
-                                   atol=1e-4, rtol=1e-5)
+                                   atol=ATOL, rtol=1e-5)
         assert a.dtype == np.int64 and a.min() >= 0 and a.max() < 8
-    np.testing.assert_allclose(logp, ref_logp, atol=1e-4, rtol=1e-5)
+    np.testing.assert_allclose(logp, ref_logp, atol=ATOL, rtol=1e-5)
     # deterministic: the mode, as ActorCritic.act
     ad, _ = fast.act(x, np.random.default_rng(0), deterministic=True)
     with torch.no_grad():
         ref_a, _, _ = m.act(xt, deterministic=True)
     if ACTION_SPECS[agent].is_continuous:
-        np.testing.assert_allclose(ad, ref_a.numpy(), atol=1e-5, rtol=1e-5)
+        np.testing.assert_allclose(ad, ref_a.numpy(), atol=ATOL, rtol=1e-5)
     else:
         np.testing.assert_array_equal(ad, ref_a.numpy())
 
@@ -81,12 +86,12 @@ def test_policy_auto_backend_equals_torch_backend_deterministic() -> None:
     a_np = pol.act(obs, deterministic=True)
     pol.backend = "torch"
     a_t = pol.act(obs, deterministic=True)
-    np.testing.assert_allclose(a_np, a_t, atol=1e-5)
+    np.testing.assert_allclose(a_np, a_t, atol=ATOL)
     # new weights reach the numpy path too (load_state rebuilds it)
     m2 = _trained_like("uav", 8)
     pol.load_state(make_policy_state("uav", m2, rms))
     pol.backend = "numpy"
     b_np = pol.act(obs, deterministic=True)
     pol.backend = "torch"
-    np.testing.assert_allclose(b_np, pol.act(obs, deterministic=True), atol=1e-5)
+    np.testing.assert_allclose(b_np, pol.act(obs, deterministic=True), atol=ATOL)
     assert not np.allclose(a_np, b_np)
