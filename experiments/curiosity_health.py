@@ -31,8 +31,6 @@ MARKS = (50_000, 250_000, 500_000, 1_000_000, 2_000_000, 2_900_000)
 SWEEP_PREFIXES = ("recipe-s", "live-icm-s")  # the sweep runs that have an ICM
 
 
-
-
 def run_name(path: Path, runs_dir: Path) -> str:
     """A run folder's name, or a committed metrics file's path under ``runs_dir`` without
     ``.metrics.jsonl`` (``table3/icm-original-s0``)."""

@@ -19,6 +19,9 @@ class Variant:
     overrides: dict[str, Any]        # dotted config keys -> values, applied over recipe.yaml
     seeds: tuple[int, ...]
     launch_args: tuple[str, ...] = field(default=())  # extra scripts/launch_local.sh options
+    # the variant it is measured against on the same seeds: the recipe it changed when it ran (a
+    # variant that ran over an earlier recipe keeps that recipe's seeds as its yardstick)
+    baseline: str = "recipe"
 
 
 # the UAV's curiosity made to work (candidate live-icm, below, says why)
@@ -51,7 +54,7 @@ VARIANTS: tuple[Variant, ...] = (
     # candidates: the recipe with one change added. start-yaw ran on the second recipe (2-6 rocks),
     # before 4-8 rocks were adopted; yaw-rocks is start headings on the recipe as it is now
     Variant("start-yaw", "second recipe (2-6 rocks) + start headings redrawn (+-30 deg)",
-            {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [2, 6]}}, tuple(range(5))),
+            {"env.ranges": {"start_yaw_deg": 30.0, "rocks": [2, 6]}}, tuple(range(5)), baseline="protocol-rocks"),
     Variant("yaw-rocks", "recipe + start headings redrawn (+-30 deg)",
             {"env.ranges.start_yaw_deg": 30.0}, tuple(range(5))),
     # the UAV's curiosity made to work (docs/learning.md "The curiosity that was not there"): its ICM

@@ -25,7 +25,8 @@ def randomization_short(env: dict) -> str:
     """The models table's words for a run's env: the recipe's draws, and any range set apart from
     the generator's defaults (``minesar.sim.layout.jitter_layout``)."""
     ranges = env.get("ranges") or {}
-    parts = [f"{k.replace('_', ' ')} {v[0]}-{v[1]}" if isinstance(v, (list, tuple)) and len(v) == 2
+    parts = [f"victim distance ±{v} m" if k == "victim_distance_jitter"
+             else f"{k.replace('_', ' ')} {v[0]}-{v[1]}" if isinstance(v, (list, tuple)) and len(v) == 2
              and not isinstance(v[0], (list, tuple)) else f"{k.replace('_', ' ')} {v}"
              for k, v in sorted(ranges.items())]
     if env.get("randomize_vehicle"):

@@ -69,6 +69,8 @@ def test_the_models_table_names_the_ranges_a_run_set():
     from experiments.ship_model import randomization_short
     assert randomization_short({"ranges": {"rocks": [4, 8]}}).endswith("redrawn; rocks 4-8)")
     assert randomization_short({"randomize_vehicle": True}).endswith("redrawn; vehicle randomised)")
+    assert randomization_short({"ranges": {"rocks": [4, 8], "victim_distance_jitter": 5.5}}).endswith(
+        "redrawn; rocks 4-8, victim distance ±5.5 m)")
 
 
 def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_path):
@@ -102,13 +104,25 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
         ship_model.ship(res, "recipe-s0", runs, models)
 
 
-def test_ablation_table_compares_a_variant_with_the_recipe_on_the_same_seeds(tmp_path):
+def test_ablation_table_compares_a_variant_with_its_baseline_on_the_same_seeds(tmp_path):
+    # live-icm is measured against the recipe; start-yaw ran over the second recipe (protocol-rocks)
     runs = [result(0, 1.0, 0.9), result(1, 1.0, 0.5), result(2, 1.0, 0.95),
-            result(0, 1.0, 0.5, variant="live-icm"), result(1, 1.0, 0.99, variant="live-icm")]
+            result(0, 1.0, 0.5, variant="live-icm"), result(1, 1.0, 0.99, variant="live-icm"),
+            result(0, 1.0, 0.4, variant="protocol-rocks"), result(0, 1.0, 0.99, variant="start-yaw")]
     for r in runs:
         (tmp_path / f"{r['variant']}-s{r['seed']}.json").write_text(json.dumps(r))
     got = recipe_table.load(tmp_path)
-    assert recipe_table.recipe_on_same_seeds(got, "live-icm") == "1 of 2"   # seeds 0 and 1; the recipe's seed 2 is not counted
-    assert recipe_table.recipe_on_same_seeds(got, "paper-gate") == "—"
+    # seeds 0 and 1; the recipe's seed 2 is not counted
+    assert recipe_table.baseline_on_same_seeds(got, "live-icm") == "1 of 2 (recipe; complex mean 70.0%)"
+    assert recipe_table.baseline_on_same_seeds(got, "start-yaw") == "0 of 1 (protocol-rocks; complex mean 40.0%)"
+    assert recipe_table.baseline_on_same_seeds(got, "paper-gate") == "—"
     row = next(line for line in recipe_table.render(got).splitlines() if line.startswith(f"| {by_name('live-icm').label} |"))
-    assert row.startswith(f"| {by_name('live-icm').label} | 2 | 1 of 2 | 1 of 2 |")
+    assert row.startswith(f"| {by_name('live-icm').label} | 2 | 1 of 2 | 1 of 2 (recipe; complex mean 70.0%) |")
+
+
+def test_every_variants_baseline_is_in_the_plan_and_a_result_of_an_unknown_variant_is_refused(tmp_path):
+    names = {v.name for v in VARIANTS}
+    assert all(v.baseline in names and v.baseline != v.name for v in VARIANTS if v.name != "recipe")
+    (tmp_path / "gone-s0.json").write_text(json.dumps(result(0, 1.0, 0.9) | {"variant": "gone"}))
+    with pytest.raises(ValueError, match="gone"):
+        recipe_table.render(recipe_table.load(tmp_path))
