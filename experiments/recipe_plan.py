@@ -90,7 +90,9 @@ VARIANTS: tuple[Variant, ...] = (
     # sees both victim places from the fork (the layout's own note), so it never has to choose a branch,
     # look, and turn back; complex asks exactly that, and its outcome swings between neighbouring
     # checkpoints as the UAV's choice at the fork flips (docs/learning.md, session 12). A victim past
-    # 8 m cannot be seen from the fork: the UAV must search a branch and come back out of the wrong one
+    # 8 m cannot be seen from the fork: the UAV must search a branch and come back out of the wrong one.
+    # Stopped after eight seeds (session 13): 5 of 8 met the goal, the recipe's count on the same seeds;
+    # it fixed the recipe's misses 9, 4, 3 and missed on 1, 5, 6 (docs/learning.md "Deep victims")
     Variant("deep-victim", "recipe + the victim 3.6-12 m down its branch (protocol: 5-8 m)",
             {"env.ranges.victim_distance_jitter": 5.5}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
