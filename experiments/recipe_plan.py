@@ -116,6 +116,12 @@ GOAL = {"original": 0.95, "complex": 0.85}   # issue "Every seed learns": per se
 GOOD_EVAL = 0.95                            # a periodic evaluation on original at or above this is "solved"
 
 
+def meets_goal(result: dict[str, Any]) -> bool:
+    """A sweep result (one JSON of ``experiments.recipe_seeds``) at or above the goal on every layout."""
+    f = result["final"]
+    return all(f[layout]["success_rate"] >= goal for layout, goal in GOAL.items())
+
+
 def run_id(variant: str, seed: int) -> str:
     return f"{variant}-s{seed}"
 

@@ -4,6 +4,8 @@
     .venv/bin/python -m experiments.recipe_seeds --variant recipe --seeds 0-4
     .venv/bin/python -m experiments.recipe_seeds --dry-run               # the commands, nothing run
     .venv/bin/python -m experiments.recipe_seeds --commit                # git-commit each result as it lands
+    .venv/bin/python -m experiments.recipe_seeds --variant deep-victim --goal-seeds 9   # a candidate: stop once
+                                                                         # 9 of its 10 seeds are out of reach
 
 For each (variant, seed) of `experiments.recipe_plan`: ``scripts/launch_local.sh --config
 CONFIG --seed S --run-id VARIANT-sS --max-steps 3000000`` (the learner service and its actors
@@ -35,7 +37,7 @@ from typing import Any
 import yaml
 
 from experiments.recipe_plan import (EVAL_EPISODES, EVAL_LAYOUTS, GOOD_EVAL, VARIANTS, apply_overrides, by_name,
-                                     run_id)
+                                     meets_goal, run_id)
 from minesar.metrics import read_rows
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,6 +175,17 @@ def run_one(variant_name: str, seed: int, args: argparse.Namespace) -> Path | No
     return out
 
 
+def out_of_reach(variant: str, seeds: list[int], need: int, out: Path) -> str | None:
+    """Why ``need`` of ``seeds`` can no longer meet the goal, from the results already in ``out``;
+    None while they still can. A candidate stops there: its remaining seeds cannot change the verdict."""
+    done = [json.loads(p.read_text()) for p in (out / f"{run_id(variant, s)}.json" for s in seeds) if p.is_file()]
+    misses = sorted(r["seed"] for r in done if not meets_goal(r))
+    if len(seeds) - len(misses) >= need:
+        return None
+    return (f"{variant}: {len(misses)} of its {len(seeds)} seeds missed the goal (seeds "
+            f"{', '.join(map(str, misses))}), so {need} of {len(seeds)} is out of reach")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.recipe_seeds", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -185,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=None, help="learner port (default: a free one per run)")
     ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     ap.add_argument("--commit", action="store_true", help="git-commit each result JSON as it lands")
+    ap.add_argument("--goal-seeds", type=int, default=None, metavar="N",
+                    help="stop a variant once N of its seeds can no longer meet the goal (a candidate's rule: "
+                         "the issue's 9 of 10); default: run every seed")
     args = ap.parse_args(argv)
     try:
         variants = [by_name(n) for n in (args.variant or [v.name for v in VARIANTS])]
@@ -195,8 +211,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_steps < 1 or args.episodes < 1:
         print("error: --max-steps and --episodes must be >= 1", file=sys.stderr)
         return 2
+    if args.goal_seeds is not None and args.goal_seeds < 1:
+        print("error: --goal-seeds must be >= 1", file=sys.stderr)
+        return 2
     for v in variants:
-        for seed in (seeds if seeds is not None else v.seeds):
+        plan = seeds if seeds is not None else list(v.seeds)
+        for seed in plan:
+            why = None if args.goal_seeds is None else out_of_reach(v.name, plan, args.goal_seeds, Path(args.out))
+            if why:
+                print(f"stopping {why}", flush=True)
+                break
             run_one(v.name, seed, args)
     return 0
 

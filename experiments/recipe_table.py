@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.recipe_plan import GOAL, VARIANTS, by_name
+from experiments.recipe_plan import VARIANTS, by_name, meets_goal
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results" / "recipe"
@@ -32,11 +32,6 @@ def loaded(r: dict[str, Any]) -> bool:
     other work ran beside it, at a priority the load average does not show as contention)."""
     m = r.get("machine") or {}
     return bool(m.get("shared")) or float(m.get("load_median", 0.0)) > float(m.get("cores", 2) or 2) + 0.5
-
-
-def solved(r: dict[str, Any]) -> bool:
-    f = r["final"]
-    return all(f[layout]["success_rate"] >= goal for layout, goal in GOAL.items())
 
 
 def _steps(x: Any) -> str:
@@ -60,7 +55,7 @@ def per_seed_table(rows: list[dict[str, Any]], variant: str = "recipe") -> str:
         out.append(f"| {r['seed']} | {_steps(g.get('env_steps'))} | {_min(g.get('wall_s'), r)} | "
                    f"{_steps(r.get('stage2_at_env_steps'))} | {_steps(r.get('env_steps'))} | "
                    f"{f['original']['success_rate']:.1%} | {f['complex']['success_rate']:.1%} | "
-                   f"{'yes' if solved(r) else 'no'} |")
+                   f"{'yes' if meets_goal(r) else 'no'} |")
     return "\n".join(out)
 
 
@@ -68,7 +63,7 @@ def variant_summary(rows: list[dict[str, Any]], variant: str) -> dict[str, Any]:
     rs = [r for r in rows if r["variant"] == variant]
     good = [r["first_good_eval"] for r in rs if r.get("first_good_eval")]
     times = [g["wall_s"] for r, g in ((r, r.get("first_good_eval")) for r in rs) if g and not loaded(r)]
-    return {"n": len(rs), "solved": sum(solved(r) for r in rs),
+    return {"n": len(rs), "solved": sum(meets_goal(r) for r in rs),
             "median_steps_to_95": statistics.median([g["env_steps"] for g in good]) if good else None,
             "reached_95": len(good),
             "median_min_to_95": statistics.median(times) / 60 if times else None,
@@ -88,7 +83,7 @@ def baseline_on_same_seeds(rows: list[dict[str, Any]], variant: str) -> str:
     if not base:
         return "—"
     complex_mean = statistics.fmean(r["final"]["complex"]["success_rate"] for r in base)
-    return f"{sum(solved(r) for r in base)} of {len(base)} ({base_name}; complex mean {complex_mean:.1%})"
+    return f"{sum(meets_goal(r) for r in base)} of {len(base)} ({base_name}; complex mean {complex_mean:.1%})"
 
 
 def ablation_table(rows: list[dict[str, Any]]) -> str:

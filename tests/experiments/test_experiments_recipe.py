@@ -126,3 +126,21 @@ def test_every_variants_baseline_is_in_the_plan_and_a_result_of_an_unknown_varia
     (tmp_path / "gone-s0.json").write_text(json.dumps(result(0, 1.0, 0.9) | {"variant": "gone"}))
     with pytest.raises(ValueError, match="gone"):
         recipe_table.render(recipe_table.load(tmp_path))
+
+
+def test_a_candidate_stops_once_the_goal_on_enough_seeds_is_out_of_reach(tmp_path, capsys):
+    # deep-victim's plan is 10 seeds, the recipe's misses first; 9 of 10 must meet the goal
+    order = list(by_name("deep-victim").seeds)
+    for seed, complex_ in zip(order[:3], (0.99, 0.5, 0.9)):        # one miss: 9 of 10 still possible
+        (tmp_path / f"deep-victim-s{seed}.json").write_text(json.dumps(result(seed, 1.0, complex_, variant="deep-victim")))
+    assert recipe_seeds.out_of_reach("deep-victim", order, 9, tmp_path) is None
+    assert recipe_seeds.main(["--variant", "deep-victim", "--goal-seeds", "9", "--out", str(tmp_path), "--dry-run"]) == 0
+    planned = capsys.readouterr().out
+    assert planned.count("[dry-run] bash") == 7 and "stopping" not in planned    # the seven not yet run
+    (tmp_path / f"deep-victim-s{order[3]}.json").write_text(json.dumps(result(order[3], 1.0, 0.6, variant="deep-victim")))
+    why = recipe_seeds.out_of_reach("deep-victim", order, 9, tmp_path)
+    assert why and f"seeds {min(order[1], order[3])}, {max(order[1], order[3])}" in why
+    assert recipe_seeds.main(["--variant", "deep-victim", "--goal-seeds", "9", "--out", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "stopping deep-victim: 2 of its 10 seeds missed the goal" in out and "[dry-run] bash" not in out
+    assert recipe_seeds.main(["--variant", "deep-victim", "--goal-seeds", "0", "--out", str(tmp_path)]) == 2
