@@ -79,11 +79,8 @@ def baseline_on_same_seeds(rows: list[dict[str, Any]], variant: str) -> str:
     changes do."""
     base_name = by_name(variant).baseline
     seeds = {r["seed"] for r in rows if r["variant"] == variant}
-    base = [r for r in rows if r["variant"] == base_name and r["seed"] in seeds]
-    if not base:
-        return "—"
-    complex_mean = statistics.fmean(r["final"]["complex"]["success_rate"] for r in base)
-    return f"{sum(meets_goal(r) for r in base)} of {len(base)} ({base_name}; complex mean {complex_mean:.1%})"
+    s = variant_summary([r for r in rows if r["seed"] in seeds], base_name)
+    return f"{s['solved']} of {s['n']} ({base_name}; complex mean {s['complex_mean']:.1%})" if s["n"] else "—"
 
 
 def ablation_table(rows: list[dict[str, Any]]) -> str:

@@ -15,20 +15,27 @@ import json
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_KEYS = ("episodes", "seed", "success_rate", "ci95", "uav_arrival_rate", "collision_rate", "timeout_rate",
              "mean_episode_s")
 
 
+def _range_words(key: str, value: Any) -> str:
+    """One range of ``env.ranges`` in the models table's words."""
+    if key == "victim_distance_jitter":
+        return f"victim distance ±{value} m"
+    name = key.replace("_", " ")
+    if isinstance(value, (list, tuple)) and len(value) == 2 and not isinstance(value[0], (list, tuple)):
+        return f"{name} {value[0]}-{value[1]}"
+    return f"{name} {value}"
+
+
 def randomization_short(env: dict) -> str:
     """The models table's words for a run's env: the recipe's draws, and any range set apart from
     the generator's defaults (``minesar.sim.layout.jitter_layout``)."""
-    ranges = env.get("ranges") or {}
-    parts = [f"victim distance ±{v} m" if k == "victim_distance_jitter"
-             else f"{k.replace('_', ' ')} {v[0]}-{v[1]}" if isinstance(v, (list, tuple)) and len(v) == 2
-             and not isinstance(v[0], (list, tuple)) else f"{k.replace('_', ' ')} {v}"
-             for k, v in sorted(ranges.items())]
+    parts = [_range_words(k, v) for k, v in sorted((env.get("ranges") or {}).items())]
     if env.get("randomize_vehicle"):
         parts.append("vehicle randomised")
     return ("the MineSAR recipe (obstacles, victim distance and start poses redrawn"
