@@ -95,6 +95,14 @@ VARIANTS: tuple[Variant, ...] = (
     # it fixed the recipe's misses 9, 4, 3 and missed on 1, 5, 6 (docs/learning.md "Deep victims")
     Variant("deep-victim", "recipe + the victim 3.6-12 m down its branch (protocol: 5-8 m)",
             {"env.ranges.victim_distance_jitter": 5.5}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # every complex miss so far is a collision where original's training worlds never put an
+    # obstacle: the UAV on the divider apex or a branch wall, a pillar or rock at the fork
+    # (collision_sites). The tunnel generator keeps the fork and the branches clear, so the policy
+    # can fly them by position. 1-4 more obstacles at the fork and in the branches
+    # (layout._branch_obstacles) make it steer there by its beams. Still the original geometry, and
+    # the protocol's obstacles redrawn; the seed order is deep-victim's (the recipe's misses first)
+    Variant("branch-obstacles", "recipe + 1-4 obstacles at the fork and in the branches",
+            {"env.ranges.branch_obstacles": [1, 4]}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

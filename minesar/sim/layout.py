@@ -57,6 +57,9 @@ class ObstacleGenerator:
     rock_height: tuple[float, float] = (0.4, 0.9)
     min_gap: float = 2.2                 # free space kept between obstacles and to walls (UGV must pass)
     seed: int = 0
+    # obstacles placed in the branches, after the tunnel's (so 0 leaves every tunnel draw as it was):
+    # each in a branch drawn at random, past the fork's walls, clear of both victim places
+    branch_obstacles: int = 0
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,17 @@ def branch_length_needed(tunnel_width: float, branch_width: float, fork_angle_de
     return max(apex_s, s_a) + 2.0
 
 
+def inside_polygon(point: tuple[float, float], polygon: list[tuple[float, float]]) -> bool:
+    """Even-odd ray casting: whether ``point`` lies inside the closed ``polygon`` (a mine's
+    `Layout.outline`)."""
+    x, y = point
+    inside = False
+    for (x0, y0), (x1, y1) in zip(polygon, polygon[1:] + polygon[:1]):
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
 def validate(layout: Layout) -> Layout:
     """Check ranges and geometric consistency; raise LayoutError naming the field."""
     for name, (lo, hi) in _RANGES.items():
@@ -228,12 +242,16 @@ def validate(layout: Layout) -> Layout:
         raise LayoutError(
             f"target_angle_deg: {layout.target_angle_deg} puts the victim {lateral:.2f} m off the branch axis; "
             f"the branch half-width minus victim radius is {w - layout.victim_radius:.2f}")
+    outline = layout.outline()
     for i, o in enumerate(layout.obstacles):
         where = f"obstacles[{i}]"
         if o.kind not in OBSTACLE_KINDS:
             raise LayoutError(f"{where}.kind: {o.kind!r} is not one of {OBSTACLE_KINDS}")
-        _check_range(f"{where}.x", o.x, 0.0, layout.tunnel_length)
-        _check_range(f"{where}.y", o.y, -layout.tunnel_width / 2, layout.tunnel_width / 2)
+        _check_range(f"{where}.x", o.x, 0.0, layout.tunnel_length + layout.branch_length)
+        _check_range(f"{where}.y", o.y, -(layout.tunnel_width / 2 + layout.branch_length),
+                     layout.tunnel_width / 2 + layout.branch_length)
+        if not inside_polygon((o.x, o.y), outline):
+            raise LayoutError(f"{where}: ({o.x}, {o.y}) lies outside the mine (tunnel and branches)")
         _check_range(f"{where}.radius", o.radius, 0.05, 5.0)
         _check_range(f"{where}.height", o.height, 0.05, 100.0)
     ux, uy, ua = layout.uav_start
@@ -328,7 +346,8 @@ def load_layout(spec: str | Path | Layout, **overrides: Any) -> Layout:
 # ---------------------------------------------------------------------------
 # generation
 def generate_obstacles(layout: Layout, gen: ObstacleGenerator) -> tuple[Obstacle, ...]:
-    """Rejection-sample obstacles in the main tunnel so a UGV-sized gap always remains."""
+    """Rejection-sample obstacles in the main tunnel so a UGV-sized gap always remains, then
+    ``gen.branch_obstacles`` more in the branches (`_branch_obstacles`)."""
     rng = np.random.default_rng(gen.seed)
     half = layout.tunnel_width / 2.0
     x_hi = layout.tunnel_length - gen.x_margin_before_fork
@@ -350,7 +369,55 @@ def generate_obstacles(layout: Layout, gen: ObstacleGenerator) -> tuple[Obstacle
             if all(math.hypot(x - o.x, y - o.y) > r + o.radius + gen.min_gap for o in placed):
                 placed.append(Obstacle(kind, round(x, 3), round(y, 3), round(r, 3), round(h, 3)))
                 break
+    placed += _branch_obstacles(layout, gen, rng, placed)
     return tuple(sorted(placed, key=lambda o: o.x))
+
+
+def _branch_obstacles(layout: Layout, gen: ObstacleGenerator, rng: np.random.Generator,
+                      placed: list[Obstacle]) -> list[Obstacle]:
+    """Obstacles at the fork and in the branches, where the tunnel generator never puts one
+    (it keeps the last ``x_margin_before_fork`` of the tunnel clear): a policy that only ever
+    met obstacles in the straight tunnel can fly and drive the fork by position alone.
+    Each is a pillar or a rock (even odds) in a random branch, from the fork centre to 1 m
+    before the branch end. It keeps the tunnel rule's gap of ``min_gap`` to one branch wall and
+    to every other obstacle, 0.3 m to every wall of the mine, and 1.2 m of floor round both
+    victim places, so either victim can be reached (theta_1 is 1.5 m) and seen up close."""
+    w = layout.branch_width / 2.0
+    cx, cy = layout.fork_center
+    victims = [layout.victim_position(b) for b in (0, 1)]
+    outline = layout.outline()
+    walls = list(zip(outline, outline[1:] + outline[:1]))
+    out: list[Obstacle] = []
+    for _ in range(gen.branch_obstacles):
+        kind = "pillar" if rng.random() < 0.5 else "rock"
+        for _ in range(200):
+            r = float(rng.uniform(*(gen.pillar_radius if kind == "pillar" else gen.rock_radius)))
+            h = layout.tunnel_height if kind == "pillar" else float(rng.uniform(*gen.rock_height))
+            dx, dy = layout.branch_direction(int(rng.integers(2)))
+            t_lim = w - r - 0.3
+            if t_lim <= 0:
+                break
+            s = float(rng.uniform(0.0, layout.branch_length - 1.0 - r))
+            t = float(rng.uniform(-t_lim, t_lim))
+            if w - abs(t) - r < gen.min_gap and w + abs(t) - r < gen.min_gap:
+                continue
+            x, y = cx + s * dx - t * dy, cy + s * dy + t * dx
+            if not inside_polygon((x, y), outline) or min(_segment_distance((x, y), *ab) for ab in walls) < r + 0.3:
+                continue
+            if any(math.hypot(x - vx, y - vy) < r + layout.victim_radius + 1.2 for vx, vy in victims):
+                continue
+            if all(math.hypot(x - o.x, y - o.y) > r + o.radius + gen.min_gap for o in placed + out):
+                out.append(Obstacle(kind, round(x, 3), round(y, 3), round(r, 3), round(h, 3)))
+                break
+    return out
+
+
+def _segment_distance(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Distance from point ``p`` to the segment ``a``-``b``."""
+    (px, py), (ax, ay), (bx, by) = p, a, b
+    vx, vy = bx - ax, by - ay
+    u = max(0.0, min(1.0, ((px - ax) * vx + (py - ay) * vy) / (vx * vx + vy * vy or 1.0)))
+    return math.hypot(px - ax - u * vx, py - ay - u * vy)
 
 
 def random_layout(seed: int, base: Layout | None = None, *, width: tuple[float, float] = (7.0, 15.0),
@@ -428,19 +495,21 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
                   uav_start_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
                       (2.0, 5.0), (-2.0, 2.0), (1.6, 2.4)),
                   ugv_start_box: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 3.0), (-2.0, 2.0)),
-                  start_yaw_deg: float = 0.0) -> Layout:
+                  start_yaw_deg: float = 0.0, branch_obstacles: tuple[int, int] = (0, 0)) -> Layout:
     """The paper's protocol ("environmental randomness during the training process", tested on a
     geometry never trained on): the base geometry stays (tunnel length, width, height, fork and
     target angles, branches), while obstacles (count, kind, position, size, rock height), the
     victim's distance down its branch and both start poses (the UAV's altitude too) are redrawn.
     Start boxes lie before the generator's ``x_min`` (6 m), so no start is inside an obstacle.
     ``start_yaw_deg`` > 0 also redraws both start headings in +-that many degrees (a start pose
-    the protocol allows; drawn after everything else, so 0 leaves every other draw as it was)."""
+    the protocol allows; drawn after everything else, so 0 leaves every other draw as it was).
+    ``branch_obstacles`` (low, high) > 0 also puts that many obstacles in the branches
+    (`_branch_obstacles`; its count drawn last of all, its places after the tunnel's)."""
     if victim_distance_jitter < 0:
         raise ValueError(f"victim_distance_jitter: must be >= 0, got {victim_distance_jitter}")
     if not 0 <= start_yaw_deg <= 90:
         raise ValueError(f"start_yaw_deg: must be in [0, 90], got {start_yaw_deg}")
-    for what, (lo, hi) in (("pillars", pillars), ("rocks", rocks)):
+    for what, (lo, hi) in (("pillars", pillars), ("rocks", rocks), ("branch_obstacles", branch_obstacles)):
         if not 0 <= lo <= hi:
             raise ValueError(f"{what}: need 0 <= low <= high, got ({lo}, {hi})")
     rng = np.random.default_rng(seed)
@@ -460,6 +529,9 @@ def jitter_layout(seed: int, base: Layout | None = None, *, pillars: tuple[int, 
     if start_yaw_deg > 0:
         lay = dataclasses.replace(lay, uav_start_yaw_deg=float(rng.uniform(-start_yaw_deg, start_yaw_deg)),
                                   ugv_start_yaw_deg=float(rng.uniform(-start_yaw_deg, start_yaw_deg)))
+    if branch_obstacles[1] > 0:
+        gen = dataclasses.replace(gen, branch_obstacles=int(rng.integers(branch_obstacles[0], branch_obstacles[1] + 1)))
+        lay = dataclasses.replace(lay, generator=gen)
     lay = dataclasses.replace(lay, obstacles=generate_obstacles(lay, gen))
     return validate(lay)
 

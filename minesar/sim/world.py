@@ -25,7 +25,7 @@ import pymunk
 from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _lib
 
-from minesar.sim.layout import Layout, Obstacle
+from minesar.sim.layout import Layout, Obstacle, inside_polygon
 
 CAT_WALL = 0b0001
 CAT_PILLAR = 0b0010
@@ -249,13 +249,4 @@ class MineWorld:
 
     def inside(self, x: float, y: float) -> bool:
         """Point in the free-space outline (used to validate start poses and by tests)."""
-        pts = self.outline
-        inside = False
-        j = len(pts) - 1
-        for i in range(len(pts)):
-            xi, yi = pts[i]
-            xj, yj = pts[j]
-            if (yi > y) != (yj > y) and x < (xj - xi) * (y - yi) / (yj - yi) + xi:
-                inside = not inside
-            j = i
-        return inside
+        return inside_polygon((x, y), self.outline)

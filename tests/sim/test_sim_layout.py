@@ -74,3 +74,48 @@ def test_generator_keeps_a_passage():
     for i, o in enumerate(obs):
         for p in obs[i + 1:]:
             assert math.hypot(o.x - p.x, o.y - p.y) > o.radius + p.radius + 2.0
+
+
+def test_branch_obstacles_stay_clear_of_walls_victims_and_each_other():
+    from minesar.sim.layout import _segment_distance, jitter_layout
+    base = load_layout("original")
+    fork_zone = base.tunnel_length - 4.0          # the tunnel generator keeps x beyond this clear
+    counts = []
+    for seed in range(60):
+        plain = jitter_layout(seed, base, rocks=(4, 8))
+        lay = jitter_layout(seed, base, rocks=(4, 8), branch_obstacles=(1, 4))
+        extra = [o for o in lay.obstacles if o not in plain.obstacles]
+        # the tunnel's draws are the same worlds as without branch obstacles
+        assert set(plain.obstacles) <= set(lay.obstacles)
+        assert all(o.x > fork_zone for o in extra)
+        counts.append(len(extra))
+        w, walls = MineWorld(lay), list(zip(lay.outline(), lay.outline()[1:] + lay.outline()[:1]))
+        for o in extra:
+            assert w.inside(o.x, o.y)
+            assert min(_segment_distance((o.x, o.y), *ab) for ab in walls) >= o.radius + 0.3
+            for b in (0, 1):
+                vx, vy = lay.victim_position(b)
+                assert math.hypot(o.x - vx, o.y - vy) >= o.radius + lay.victim_radius + 1.2
+        for i, o in enumerate(lay.obstacles):
+            for p in lay.obstacles[i + 1:]:
+                assert math.hypot(o.x - p.x, o.y - p.y) > o.radius + p.radius + 2.2
+    assert min(counts) >= 1 and max(counts) == 4
+
+
+def test_branch_obstacles_zero_leaves_the_protocol_draws_and_bad_ranges_are_refused():
+    from minesar.sim.layout import jitter_layout
+    for seed in range(5):
+        assert jitter_layout(seed, branch_obstacles=(0, 0)) == jitter_layout(seed)
+    with pytest.raises(ValueError, match="branch_obstacles"):
+        jitter_layout(0, branch_obstacles=(3, 1))
+
+
+def test_an_obstacle_outside_the_mine_is_refused():
+    import dataclasses
+    from minesar.sim.layout import Obstacle, validate
+    lay = load_layout("original")
+    in_branch = dataclasses.replace(lay, obstacles=(Obstacle("pillar", 37.0, 8.0, 0.5, 4.0),))
+    assert validate(in_branch) is in_branch
+    beyond_apex = dataclasses.replace(lay, obstacles=(Obstacle("pillar", 36.0, 0.0, 0.5, 4.0),))
+    with pytest.raises(LayoutError, match=r"obstacles\[0\].*outside the mine"):
+        validate(beyond_apex)
