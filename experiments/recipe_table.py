@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.recipe_plan import VARIANTS, by_name, meets_goal
+from experiments.recipe_plan import GOAL, VARIANTS, by_name, meets_goal
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results" / "recipe"
@@ -99,6 +99,35 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+MISS_KINDS: tuple[str, ...] = ("goal met", "never promoted", "original below goal", "complex below goal")
+
+
+def miss_kind(r: dict[str, Any]) -> str:
+    """Where a run stops short, first cause first: a run never promoted to stage 2 never trained its
+    UGV (a stage-1 failure: hover or one branch); a promoted one can still miss on original, and a
+    run that passes original can miss on complex (generalisation). The two problems need different
+    levers, so the table counts them apart."""
+    if meets_goal(r):
+        return "goal met"
+    if r.get("stage2_at_env_steps") is None:
+        return "never promoted"
+    if r["final"]["original"]["success_rate"] < GOAL["original"]:
+        return "original below goal"
+    return "complex below goal"
+
+
+def miss_table(rows: list[dict[str, Any]]) -> str:
+    """Each variant's runs by ``miss_kind``, and the total over every run of the sweep."""
+    head = ["| variant | seeds | " + " | ".join(MISS_KINDS) + " |", "|---|---|" + "---|" * len(MISS_KINDS)]
+
+    def line(label: str, rs: list[dict[str, Any]]) -> str:
+        kinds = [miss_kind(r) for r in rs]
+        return f"| {label} | {len(rs)} | " + " | ".join(str(kinds.count(k)) for k in MISS_KINDS) + " |"
+
+    body = [line(v.label, rs) for v in VARIANTS if (rs := [r for r in rows if r["variant"] == v.name])]
+    return "\n".join(head + body + [line("**every run**", rows)])
+
+
 def render(rows: list[dict[str, Any]]) -> str:
     done = {r["variant"] for r in rows}
     unknown = sorted(done - {v.name for v in VARIANTS})
@@ -119,7 +148,10 @@ def render(rows: list[dict[str, Any]]) -> str:
         if v.name in done:
             parts += [f"## Per seed ({v.label})", "", per_seed_table(rows, v.name), ""]
     if rows:
-        parts += ["## Variants", "", ablation_table(rows), ""]
+        parts += ["## Variants", "", ablation_table(rows), "",
+                  "## How the runs miss", "",
+                  "Each run counted once, by its first shortfall: never promoted to stage 2 (the UGV never "
+                  "trained), then original below 95 %, then complex below 85 %.", "", miss_table(rows), ""]
     else:
         parts += ["No run has finished yet.", ""]
     return "\n".join(parts)

@@ -144,3 +144,15 @@ def test_a_candidate_stops_once_the_goal_on_enough_seeds_is_out_of_reach(tmp_pat
     out = capsys.readouterr().out
     assert "stopping deep-victim: 2 of its 10 seeds missed the goal" in out and "[dry-run] bash" not in out
     assert recipe_seeds.main(["--variant", "deep-victim", "--goal-seeds", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_misses_are_counted_by_their_first_shortfall(tmp_path):
+    never = result(3, 0.475, 0.475) | {"stage2_at_env_steps": None}
+    runs = [result(0, 1.0, 0.9), result(1, 1.0, 0.5), result(2, 0.9, 0.2), never,
+            result(0, 1.0, 0.3, variant="paper-gate") | {"stage2_at_env_steps": None}]
+    assert [recipe_table.miss_kind(r) for r in runs] == [
+        "goal met", "complex below goal", "original below goal", "never promoted", "never promoted"]
+    text = recipe_table.miss_table(runs)
+    assert "| PPO2-ICM, MineSAR recipe | 4 | 1 | 1 | 1 | 1 |" in text
+    assert f"| {by_name('paper-gate').label} | 1 | 0 | 1 | 0 | 0 |" in text
+    assert text.splitlines()[-1] == "| **every run** | 5 | 1 | 2 | 1 | 1 |"
