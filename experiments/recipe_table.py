@@ -99,21 +99,26 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-MISS_KINDS: tuple[str, ...] = ("goal met", "never promoted", "original below goal", "complex below goal")
+MISS_KINDS: tuple[str, ...] = ("goal met", "never promoted", "original below goal",
+                                "complex: the UAV short", "complex: the UGV short")
 
 
 def miss_kind(r: dict[str, Any]) -> str:
     """Where a run stops short, first cause first: a run never promoted to stage 2 never trained its
-    UGV (a stage-1 failure: hover or one branch); a promoted one can still miss on original, and a
-    run that passes original can miss on complex (generalisation). The two problems need different
-    levers, so the table counts them apart."""
+    UGV (a stage-1 failure: hover or one branch); a promoted one can still miss on original; a run
+    that passes original can miss on complex (generalisation), either because the UAV does not reach
+    the victim (its complex arrival rate is below the goal too) or because the UGV does not follow it
+    there. Each needs its own lever, so the table counts them apart."""
     if meets_goal(r):
         return "goal met"
     if r.get("stage2_at_env_steps") is None:
         return "never promoted"
     if r["final"]["original"]["success_rate"] < GOAL["original"]:
         return "original below goal"
-    return "complex below goal"
+    arrival = r["final"]["complex"].get("uav_arrival_rate")
+    if arrival is None:
+        raise ValueError(f"{r.get('run_id', r['variant'])}: the complex figures have no uav_arrival_rate")
+    return "complex: the UAV short" if arrival < GOAL["complex"] else "complex: the UGV short"
 
 
 def miss_table(rows: list[dict[str, Any]]) -> str:
@@ -151,7 +156,8 @@ def render(rows: list[dict[str, Any]]) -> str:
         parts += ["## Variants", "", ablation_table(rows), "",
                   "## How the runs miss", "",
                   "Each run counted once, by its first shortfall: never promoted to stage 2 (the UGV never "
-                  "trained), then original below 95 %, then complex below 85 %.", "", miss_table(rows), ""]
+                  "trained), then original below 95 %, then complex below 85 %: the UAV short when its own "
+                  "complex arrival rate is below 85 % too, else the UGV short.", "", miss_table(rows), ""]
     else:
         parts += ["No run has finished yet.", ""]
     return "\n".join(parts)

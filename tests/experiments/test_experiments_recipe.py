@@ -45,7 +45,8 @@ def result(seed, original, complex_, good_wall=400.0, load=1.5, variant="recipe"
     s = recipe_seeds.summarize_run(rows())
     s["first_good_eval"]["wall_s"] = good_wall
     return {"variant": variant, "label": by_name(variant).label, "seed": seed, **s,
-            "final": {"original": {"success_rate": original}, "complex": {"success_rate": complex_}},
+            "final": {"original": {"success_rate": original},
+                      "complex": {"success_rate": complex_, "uav_arrival_rate": complex_}},
             "machine": {"load_median": load, "cores": 2}}
 
 
@@ -148,11 +149,19 @@ def test_a_candidate_stops_once_the_goal_on_enough_seeds_is_out_of_reach(tmp_pat
 
 def test_misses_are_counted_by_their_first_shortfall(tmp_path):
     never = result(3, 0.475, 0.475) | {"stage2_at_env_steps": None}
-    runs = [result(0, 1.0, 0.9), result(1, 1.0, 0.5), result(2, 0.9, 0.2), never,
+    uav_short, ugv_short = result(1, 1.0, 0.5), result(4, 1.0, 0.6)
+    uav_short["final"]["complex"]["uav_arrival_rate"] = 0.52   # flies into the wrong branch
+    ugv_short["final"]["complex"]["uav_arrival_rate"] = 1.0    # arrives; the UGV hits a pillar
+    runs = [result(0, 1.0, 0.9), uav_short, result(2, 0.9, 0.2), never, ugv_short,
             result(0, 1.0, 0.3, variant="paper-gate") | {"stage2_at_env_steps": None}]
     assert [recipe_table.miss_kind(r) for r in runs] == [
-        "goal met", "complex below goal", "original below goal", "never promoted", "never promoted"]
+        "goal met", "complex: the UAV short", "original below goal", "never promoted", "complex: the UGV short",
+        "never promoted"]
     text = recipe_table.miss_table(runs)
-    assert "| PPO2-ICM, MineSAR recipe | 4 | 1 | 1 | 1 | 1 |" in text
-    assert f"| {by_name('paper-gate').label} | 1 | 0 | 1 | 0 | 0 |" in text
-    assert text.splitlines()[-1] == "| **every run** | 5 | 1 | 2 | 1 | 1 |"
+    assert "| PPO2-ICM, MineSAR recipe | 5 | 1 | 1 | 1 | 1 | 1 |" in text
+    assert f"| {by_name('paper-gate').label} | 1 | 0 | 1 | 0 | 0 | 0 |" in text
+    assert text.splitlines()[-1] == "| **every run** | 6 | 1 | 2 | 1 | 1 | 1 |"
+    no_arrival = result(5, 1.0, 0.5)
+    del no_arrival["final"]["complex"]["uav_arrival_rate"]
+    with pytest.raises(ValueError, match="uav_arrival_rate"):
+        recipe_table.miss_kind(no_arrival)   # a complex miss without the UAV's figure cannot be split
