@@ -174,8 +174,12 @@ class Actor:
         states = policies_from_message(msg)
         try:
             # build every policy aside first: a refusal must not leave some agents replaced
+            dims = env.obs_dims()   # a policy must take the observation its own env gives
             for agent, st in states.items():
                 Policy.from_state(st, agent, source=f"weights v{msg.version}[{agent}]")
+                if int(st["obs_dim"]) != dims[agent]:
+                    raise ValueError(f"weights v{msg.version}[{agent}]: obs_dim {st['obs_dim']}, the message's env "
+                                     f"observes {dims[agent]} ({env.describe()})")
         except Exception as e:  # noqa: BLE001 - whatever the policy refuses, this actor goes on
             self._drop_weights("install", f"{type(e).__name__}: {str(e)[:200]}")
             return False
@@ -273,7 +277,7 @@ class Actor:
                 segs, stats = col.collect(o.horizon)
                 attach_episodes(segs, stats)
                 for seg in segs:
-                    pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg))
+                    pubs[seg.agent].put(encode_segment(o.run_id, o.actor_id, seg, obs_dim=col.obs_dims[seg.agent]))
                     self.published += 1
                     self.samples_published += len(seg)
                     self.agent_samples[seg.agent] += len(seg)

@@ -117,7 +117,9 @@ class LearnerCore:
         self.memtrace = MemoryTrace.from_env()  # MINESAR_TRACEMALLOC=N: where memory goes, every N updates
         ev = config.evaluation
         self.evaluator = PeriodicEvaluator(ev.every_steps, ev.episodes, ev.layout, ev.seed, ev.from_stage,
-                                           self.run_dir, start_steps=self.env_steps) if ev.every_steps else None
+                                           self.run_dir, start_steps=self.env_steps,
+                                           uav_history_steps=tuple(config.env.uav_history_steps)) \
+            if ev.every_steps else None
 
     # Samples are counted (env_steps, Algorithm 1) when they arrive, so samples buffered for the
     # next update are saved with the checkpoint and come back on resume: none is counted and lost.

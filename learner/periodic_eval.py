@@ -29,7 +29,8 @@ log = logging.getLogger("minesar.learner")
 NICE = 10  # the evaluator's priority below the learner's and the actors'
 
 
-def _evaluator_main(jobs: Any, results: Any, layout: str, episodes: int, seed: int, out_dir: str) -> None:
+def _evaluator_main(jobs: Any, results: Any, layout: str, episodes: int, seed: int, out_dir: str,
+                    uav_history_steps: tuple[int, ...] = (0,)) -> None:
     import signal
 
     import torch
@@ -42,7 +43,8 @@ def _evaluator_main(jobs: Any, results: Any, layout: str, episodes: int, seed: i
     from minesar.eval import run_episodes, summarize
     from minesar.nn.policy import Policy, save_policy_state
     from minesar.sim.env_config import EnvConfig
-    env = EnvConfig(layout=layout).validate()
+    # the fixed layout, observed as the run observes it (the UAV's stacked frames)
+    env = EnvConfig(layout=layout, uav_history_steps=list(uav_history_steps)).validate()
     while True:
         job = jobs.get()
         if job is None:
@@ -62,7 +64,7 @@ class PeriodicEvaluator:
     """The learner's side: `due`/`submit` after an update, `poll` for finished results."""
 
     def __init__(self, every_steps: int, episodes: int, layout: str, seed: int, from_stage: int,
-                 run_dir: str | Path, start_steps: int = 0) -> None:
+                 run_dir: str | Path, start_steps: int = 0, uav_history_steps: tuple[int, ...] = (0,)) -> None:
         if every_steps < 1:
             raise ValueError(f"evaluation.every_steps: must be >= 1 to evaluate, got {every_steps}")
         self.every_steps, self.from_stage = int(every_steps), int(from_stage)
@@ -74,7 +76,7 @@ class PeriodicEvaluator:
         self._jobs, self._results = ctx.Queue(), ctx.Queue()
         self.proc = ctx.Process(target=_evaluator_main, name="minesar-evaluator", daemon=True,
                                 args=(self._jobs, self._results, layout, episodes, seed,
-                                      str(Path(run_dir) / "evals")))
+                                      str(Path(run_dir) / "evals"), tuple(uav_history_steps)))
         self.proc.start()
 
     def due(self, env_steps: int, stage: int) -> bool:

@@ -45,11 +45,12 @@ FUSED_ADAM = True
 ADAM_EPS = 1e-5        # CleanRL; ML-Agents uses torch's default 1e-8 (no difference that matters)
 
 
-def curiosity_input_index(agent: str, inputs: str) -> list[int] | None:
+def curiosity_input_index(agent: str, inputs: str, frames: int = 1) -> list[int] | None:
     """The observation features the agent's ICM sees (``AgentConfig.curiosity_inputs``); None =
-    all of them."""
+    all of them. Of a stacked observation (``frames`` > 1) it sees the present frame only: its
+    forward model predicts one step ahead, which the older frames say nothing more about."""
     if inputs == "observation":
-        return None
+        return None if frames == 1 else list(range(OBS_DIM[agent]))
     if inputs == "without_prev_action":
         drop = OBS_SLICES[agent]["prev_action"]
         return [i for i in range(OBS_DIM[agent]) if not drop.start <= i < drop.stop]
@@ -72,13 +73,13 @@ def clipped_value_loss(values: torch.Tensor, old_values: torch.Tensor, returns: 
     return loss.mean()
 
 
-def _concat(segments: Sequence[Segment], agent: str) -> dict[str, np.ndarray]:
+def _concat(segments: Sequence[Segment], agent: str, obs_dim: int | None = None) -> dict[str, np.ndarray]:
     if not segments:
         raise ValueError(f"update[{agent}]: no segments")
     for seg in segments:
         if seg.agent != agent:
             raise ValueError(f"update[{agent}]: got a segment of agent {seg.agent!r}")
-        seg.validate()
+        seg.validate(obs_dim)
     names = ("obs", "next_obs", "actions", "logp", "rewards", "terminated", "truncated")
     out = {n: np.concatenate([getattr(s, n) for s in segments]) for n in names}
     out["lengths"] = np.array([len(s) for s in segments])
@@ -100,7 +101,9 @@ class AgentTrainer:
         self.global_cfg = global_cfg
         self.device = torch.device(device)
         self.spec = ACTION_SPECS[agent]
-        obs_dim = OBS_DIM[agent]
+        # the run's observation width: one frame, or the UAV's stacked frames (env.uav_history_steps)
+        obs_dim = self.obs_dim = global_cfg.env.obs_dims()[agent]
+        frames = obs_dim // OBS_DIM[agent]
         seed = int(global_cfg.seed) * 1000 + AGENTS.index(agent)
         # Initialise from the config's seed, whatever the global torch RNG holds.
         with torch.random.fork_rng(devices=[]):
@@ -111,7 +114,8 @@ class AgentTrainer:
             if agent_cfg.curiosity_enabled:
                 self.icm = ICM(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
                                agent_cfg.curiosity_encoding_size, agent_cfg.curiosity_strength,
-                               input_index=curiosity_input_index(agent, agent_cfg.curiosity_inputs)).to(self.device)
+                               input_index=curiosity_input_index(agent, agent_cfg.curiosity_inputs,
+                                                                 frames)).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=agent_cfg.learning_rate, eps=ADAM_EPS,
                                           **self._adam_kw())
         self.icm_optimizer = (
@@ -161,7 +165,7 @@ class AgentTrainer:
     # --- the update --------------------------------------------------------------------
     def update(self, segments: Sequence[Segment], env_steps_total: int) -> dict[str, float]:
         c = self.cfg
-        b = _concat(segments, self.agent)
+        b = _concat(segments, self.agent, self.obs_dim)
         n = int(b["obs"].shape[0])
         hp = self.hyperparameters(env_steps_total)
         for group in self.optimizer.param_groups:

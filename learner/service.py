@@ -108,6 +108,7 @@ class ServiceOptions:
 class LearnerService:
     def __init__(self, cfg: TrainerConfig, run_dir: str, opts: ServiceOptions, resume: bool = False) -> None:
         self.cfg, self.opts = cfg, opts
+        self._obs_dims = cfg.env.obs_dims()   # a segment of another width is dropped as malformed
         self.zcfg = zenoh_config(listen=[opts.listen, *opts.extra_listen], auth_dictionary=opts.auth, tls=opts.tls)
         # zenoh's own bounds, before any of ours runs: no message reassembled beyond the largest
         # legal one we receive (a trajectory), and not more sessions than max_sessions
@@ -321,7 +322,7 @@ class LearnerService:
             self.drops.record(e if isinstance(e, WireError) else WireError("key", str(e)), sender=key[-64:])
             return
         try:  # membership was judged on arrival (_on_traj)
-            segs = [decode_segment(data, self.run_id, actor_id=actor, agent=agent)[1]]
+            segs = [decode_segment(data, self.run_id, actor_id=actor, agent=agent, obs_dims=self._obs_dims)[1]]
         except WireError as e:
             segs = self._glued(e, data, actor, agent)
             if segs is None:
@@ -342,7 +343,8 @@ class LearnerService:
         if len(parts) < 2:
             return None
         try:
-            segs = [decode_segment(p, self.run_id, actor_id=actor, agent=agent)[1] for p in parts]
+            segs = [decode_segment(p, self.run_id, actor_id=actor, agent=agent, obs_dims=self._obs_dims)[1]
+                    for p in parts]
         except WireError:
             return None
         self.glued_recovered += 1

@@ -13,7 +13,7 @@ import numpy as np
 from minesar.nn.policy import Policy
 from minesar.segment import EpisodeStat, Segment
 from minesar.sim.env_config import EnvConfig
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, stage_agents
+from minesar.sim.spec import ACTION_SPECS, AGENTS, stage_agents
 
 
 @dataclass
@@ -42,6 +42,7 @@ class Collector:
             raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
         self.env_config = env if isinstance(env, EnvConfig) else EnvConfig(layout=env).validate()
         self.layout = self.env_config.layout
+        self.obs_dims = self.env_config.obs_dims()
         self.stage = stage
         self.deterministic = deterministic
         self.seed = seed
@@ -63,6 +64,9 @@ class Collector:
     def set_weights(self, states: Mapping[str, Mapping[str, Any]], version: int, stage: int) -> None:
         """Install the learner's policies (``{agent: policy_state}``) and follow its stage."""
         for agent, st in states.items():
+            if int(st["obs_dim"]) != self.obs_dims[agent]:
+                raise ValueError(f"weights[{agent}]: obs_dim {st['obs_dim']}, this env observes {self.obs_dims[agent]} "
+                                 f"({self.env_config.describe()})")
             if agent in self.policies:
                 self.policies[agent].load_state(st)
             else:
@@ -149,14 +153,14 @@ class Collector:
                 cont = ACTION_SPECS[agent].is_continuous
                 seg = Segment(
                     agent=agent,
-                    obs=np.asarray(buf.obs, np.float32).reshape(-1, OBS_DIM[agent]),
+                    obs=np.asarray(buf.obs, np.float32).reshape(-1, self.obs_dims[agent]),
                     actions=(np.asarray(buf.actions, np.float32).reshape(-1, ACTION_SPECS[agent].dim) if cont
                              else np.asarray(buf.actions, np.int64).reshape(-1)),
                     logp=np.asarray(buf.logp, np.float32),
                     rewards=np.asarray(buf.rewards, np.float32),
                     terminated=np.asarray(buf.terminated, bool),
                     truncated=np.asarray(buf.truncated, bool),
-                    next_obs=np.asarray(buf.next_obs, np.float32).reshape(-1, OBS_DIM[agent]),
+                    next_obs=np.asarray(buf.next_obs, np.float32).reshape(-1, self.obs_dims[agent]),
                     policy_version=self.policy_version,
                     stage=self.stage,
                 )

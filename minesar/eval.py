@@ -107,6 +107,11 @@ def run_episodes(policies: dict[str, Policy], env: EnvConfig, stage: int, seeds:
     """The evaluation loop every path uses (this CLI, the learner's periodic evaluation, the
     baselines): deterministic episodes of ``env``, one per seed, ``lockstep`` envs at a time
     with one batched forward pass per agent and step. One dict per episode (`summarize`)."""
+    dims = env.obs_dims()
+    for agent, pol in policies.items():
+        if pol.model.obs_dim != dims[agent]:
+            raise ValueError(f"{agent} policy takes {pol.model.obs_dim} observation values, the env "
+                             f"({env.describe()}) gives {dims[agent]}: evaluate in the env the run recorded")
     base = env.load_layout()
     envs = [env.make_env(stage=stage, layout=base) for _ in range(min(lockstep, len(seeds)))]
     queue = list(seeds)
@@ -315,6 +320,10 @@ def main(argv: list[str] | None = None) -> int:
         if env is None:
             env = legacy_env(args.layout or "original", args.randomize_layout, args.randomize_vehicle,
                              randomize_mine=args.randomize_mine)
+            # the flags choose the world; what the UAV observes (its stacked frames) is the policy's
+            rec = recorded_env(resolve_checkpoint(args.checkpoint)) if told else None
+            if rec is not None and rec.uav_history_steps != env.uav_history_steps:
+                env = env.replace(uav_history_steps=list(rec.uav_history_steps))
         res = evaluate(args.checkpoint, episodes=args.episodes, workers=args.workers, seed=args.seed,
                        stage=args.stage, env=env)
         res["vehicle_scale"] = args.randomize_vehicle

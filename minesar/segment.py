@@ -45,14 +45,15 @@ class Segment:
     def __len__(self) -> int:
         return int(self.obs.shape[0])
 
-    def validate(self) -> None:
-        """Raise ValueError naming the first field that breaks the segment contract."""
+    def validate(self, obs_dim: int | None = None) -> None:
+        """Raise ValueError naming the first field that breaks the segment contract (``obs_dim``:
+        the observation width the run uses, default one frame)."""
         if self.agent not in ACTION_SPECS:
             raise ValueError(f"segment: unknown agent {self.agent!r}")
         t = len(self)
         if t == 0:
             raise ValueError(f"segment[{self.agent}]: empty")
-        problem = check_arrays(self.agent, {n: getattr(self, n) for n in SEGMENT_ARRAYS}, t)
+        problem = check_arrays(self.agent, {n: getattr(self, n) for n in SEGMENT_ARRAYS}, t, obs_dim)
         if problem is not None:
             raise ValueError(f"segment[{self.agent}].{problem[1]}: {problem[2]}")
 
@@ -60,10 +61,11 @@ class Segment:
 SEGMENT_ARRAYS = ("obs", "actions", "logp", "rewards", "terminated", "truncated", "next_obs")
 
 
-def array_spec(agent: str, t: int) -> dict[str, tuple[tuple[int, ...], type]]:
+def array_spec(agent: str, t: int, obs_dim: int | None = None) -> dict[str, tuple[tuple[int, ...], type]]:
     """(shape, dtype) of each array of a T-step segment of ``agent``: the one definition the
-    in-process path and the wire both check against."""
-    d = OBS_DIM[agent]
+    in-process path and the wire both check against. ``obs_dim``: the run's observation width
+    (frames stacked, `minesar.sim.spec.stacked_obs_dim`); default one frame."""
+    d = OBS_DIM[agent] if obs_dim is None else int(obs_dim)
     spec = ACTION_SPECS[agent]
     return {
         "obs": ((t, d), np.float32),
@@ -76,10 +78,10 @@ def array_spec(agent: str, t: int) -> dict[str, tuple[tuple[int, ...], type]]:
     }
 
 
-def check_arrays(agent: str, arrays: dict, t: int) -> tuple[str, str, str] | None:
+def check_arrays(agent: str, arrays: dict, t: int, obs_dim: int | None = None) -> tuple[str, str, str] | None:
     """The first problem as (reason, array name, detail), or None. Reasons: type, dtype,
     shape, nonfinite, value (the wire's drop counters use them)."""
-    for name, (shape, dtype) in array_spec(agent, t).items():
+    for name, (shape, dtype) in array_spec(agent, t, obs_dim).items():
         a = arrays[name]
         if not isinstance(a, np.ndarray):
             return ("type", name, "not an array")

@@ -4,7 +4,7 @@ The policy state (in memory, what a weights message carries) is a plain dict::
 
     format_version  int, POLICY_FORMAT_VERSION
     agent           "uav" | "ugv"
-    obs_dim         int (must equal minesar.sim.spec.OBS_DIM[agent])
+    obs_dim         int (minesar.sim.spec.OBS_DIM[agent] per frame, times the frames a stacked run observes)
     action_spec     {"kind": "continuous" | "discrete", "dim": int}
     net_kwargs      ActorCritic.net_kwargs (obs_dim, action_kind, action_dim, hidden, layers)
     state_dict      {param name: np.ndarray} of the ActorCritic
@@ -28,7 +28,7 @@ from minesar.nn.fast import NumpyPolicyNet, single_thread_blas
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, to_safe
-from minesar.sim.spec import ACTION_SPECS, OBS_DIM, ActionSpec
+from minesar.sim.spec import ACTION_SPECS, OBS_DIM, ActionSpec, allowed_obs_dims
 
 POLICY_FORMAT_VERSION = 1
 _REQUIRED = ("format_version", "agent", "obs_dim", "action_spec", "net_kwargs", "state_dict", "normalizer")
@@ -87,8 +87,9 @@ def _check_state(state: Mapping[str, Any], agent: str | None, source: str) -> st
         raise ValueError(f"{source}: unknown agent {got!r}")
     if agent is not None and got != agent:
         raise ValueError(f"{source}: policy is for agent {got!r}, expected {agent!r}")
-    if int(state["obs_dim"]) != OBS_DIM[got]:
-        raise ValueError(f"{source}: obs_dim {state['obs_dim']}, agent {got!r} has {OBS_DIM[got]}")
+    if int(state["obs_dim"]) not in allowed_obs_dims(got):
+        raise ValueError(f"{source}: obs_dim {state['obs_dim']}, agent {got!r} observes {OBS_DIM[got]} per frame "
+                         f"({list(allowed_obs_dims(got))} with its frames stacked)")
     spec = ACTION_SPECS[got]
     if (state["action_spec"].get("kind"), int(state["action_spec"].get("dim", -1))) != (spec.kind, spec.dim):
         raise ValueError(f"{source}: action_spec {state['action_spec']}, agent {got!r} has {spec}")

@@ -41,10 +41,11 @@ from pettingzoo import ParallelEnv
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
 from minesar.rotation import roll_pitch_yaw_rad
+from minesar.sim.env_config import ONE_FRAME, check_history_steps
 from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, range_overrides, load_layout, random_layout, random_mine
 from minesar.sim.readings import UAVReadings, UGVReadings
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
-from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
+from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS, FrameHistory,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, stage_agents, uav_observation, ugv_observation)
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
 from minesar.sim.ugv import UGVParams, UGVState, UGVVelocity, ugv_move, ugv_step
@@ -75,7 +76,8 @@ _DOWN = tuple(a * _RAD for a in UAV_DOWN_BEAM_ANGLES_DEG)
 _UGV = tuple(a * _RAD for a in UGV_BEAM_ANGLES_DEG)
 
 
-def _obs_space(agent: str) -> spaces.Box:
+def _obs_space(agent: str, history_steps: tuple[int, ...] = ONE_FRAME) -> spaces.Box:
+    """One frame's bounds, repeated for each stacked frame."""
     big = 1e4
     if agent == "uav":
         nf, nd = len(_FWD), len(_DOWN)
@@ -85,7 +87,8 @@ def _obs_space(agent: str) -> spaces.Box:
         n = len(_UGV)
         low = [0.0] * n + [-big, -big] + [-1.0] + [-big, -big] + [-1.0, -1.0] + [0.0] * UGV_NUM_ACTIONS
         high = [1.0] * n + [big, big] + [1.0] + [big, big] + [1.0, 1.0] + [1.0] * UGV_NUM_ACTIONS
-    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+    k = len(history_steps)
+    return spaces.Box(np.array(low * k, np.float32), np.array(high * k, np.float32), dtype=np.float32)
 
 
 def _table_index(v: UGVVelocity, params: UGVParams, tol: float = 1e-3) -> int:
@@ -109,7 +112,8 @@ class MineEnv(ParallelEnv):
                  uav_params: UAVParams | None = None, ugv_params: UGVParams | None = None,
                  command_scales: CommandScales | None = None, mavlink: bool = True,
                  randomize_layout: bool | dict = False, randomize_obstacles: bool | dict = False, randomize_mine: bool | dict = False,
-                 vehicle_randomization: VehicleRandomization | dict | None = None) -> None:
+                 vehicle_randomization: VehicleRandomization | dict | None = None,
+                 uav_history_steps: tuple[int, ...] = ONE_FRAME) -> None:
         stage_agents(stage)  # refuses a stage other than 1 or 2
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']}")
@@ -136,7 +140,11 @@ class MineEnv(ParallelEnv):
         self._cmd_queue: deque[RateThrustCommand] = deque()
         self.possible_agents = ["uav", "ugv"]
         self.agents: list[str] = []
-        self.observation_spaces = {a: _obs_space(a) for a in self.possible_agents}
+        # the UAV's frames at these ages, stacked newest first (minesar.sim.env_config.check_history_steps)
+        self.uav_history_steps = check_history_steps(list(uav_history_steps), "uav_history_steps")
+        self._uav_frames = FrameHistory("uav", self.uav_history_steps) if self.uav_history_steps != ONE_FRAME else None
+        self.observation_spaces = {a: _obs_space(a, self.uav_history_steps if a == "uav" else ONE_FRAME)
+                                   for a in self.possible_agents}
         self.action_spaces = {
             "uav": spaces.Box(-1.0, 1.0, (4,), np.float32),
             "ugv": spaces.Discrete(UGV_NUM_ACTIONS),
@@ -226,6 +234,8 @@ class MineEnv(ParallelEnv):
         self._last_cmd = RateThrustCommand(0.0, 0.0, 0.0, self.command_scales.hover_thrust)
         self._draw_vehicle(rng)
         obs = {a: self._observe(a) for a in self.agents}
+        if self._uav_frames is not None:
+            obs["uav"] = self._uav_frames.reset(obs["uav"])
         return obs, {a: self._info(a) for a in self.agents}
 
     def _draw_vehicle(self, rng: np.random.Generator) -> None:
@@ -422,6 +432,8 @@ class MineEnv(ParallelEnv):
         for a, r in rewards.items():
             self.returns[a] += r
         obs = {a: self._observe(a) for a in self.agents}
+        if self._uav_frames is not None and "uav" in obs:
+            obs["uav"] = self._uav_frames.push(obs["uav"])
         infos = {a: self._info(a) for a in self.agents}
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         return obs, rewards, term, trunc, infos
@@ -528,7 +540,7 @@ class MineEnv(ParallelEnv):
 
 
 _ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout",
-               "randomize_obstacles", "randomize_mine", "vehicle_randomization"}
+               "randomize_obstacles", "randomize_mine", "vehicle_randomization", "uav_history_steps"}
 _LAYOUT_FIELDS = {f.name for f in dataclasses.fields(Layout)}
 
 
@@ -536,7 +548,8 @@ def make_env(layout: str | Layout = "original", stage: int = 2, seed: int | None
              render_mode: str | None = None, **overrides: Any) -> MineEnv:
     """Build the env. ``overrides`` may name any Layout field (``tunnel_width=12``), ``shaping``
     ("potential" | "literal"), or one of: rewards, uav_params, ugv_params, command_scales,
-    mavlink, randomize_layout, randomize_obstacles, randomize_mine, vehicle_randomization. Anything
+    mavlink, randomize_layout, randomize_obstacles, randomize_mine, vehicle_randomization,
+    uav_history_steps. Anything
     else is refused."""
     lay_over = {k: v for k, v in overrides.items() if k in _LAYOUT_FIELDS}
     env_kw = {k: v for k, v in overrides.items() if k in _ENV_KWARGS}

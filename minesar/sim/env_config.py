@@ -22,7 +22,29 @@ from typing import Any, Mapping
 #   layout:    a random width, fork angle, target angle and obstacles (random_layout)
 #   mine:      every geometric field a mine varies, and the start poses (random_mine)
 RANDOMIZATIONS: tuple[str, ...] = ("none", "obstacles", "layout", "mine")
-_KEYS = ("layout", "randomize", "ranges", "randomize_vehicle", "vehicle_ranges", "layout_spec")
+_KEYS = ("layout", "randomize", "ranges", "randomize_vehicle", "vehicle_ranges", "uav_history_steps", "layout_spec")
+ONE_FRAME: tuple[int, ...] = (0,)   # the paper's observation: the UAV sees the present only
+MAX_HISTORY_FRAMES = 8              # frames one stacked observation may hold
+MAX_HISTORY_AGE_STEPS = 300         # the oldest frame's age in control steps (30 s at 10 Hz)
+
+
+def check_history_steps(steps: Any, what: str = "env.uav_history_steps") -> tuple[int, ...]:
+    """The ages, in control steps, of the frames a stacked observation holds, newest first: ``[0]``
+    is one frame (the default), ``[0, 10, 20, 40]`` the present and the views 1, 2 and 4 s ago.
+    Frames spaced over seconds, not consecutive ones: one look down a branch lasts seconds, and
+    the UAV is to remember it (docs/learning.md, "Observation history")."""
+    if not isinstance(steps, (list, tuple)) or not steps:
+        raise EnvConfigError(f"{what}: expected a list of frame ages in control steps, e.g. [0, 10, 20], got {steps!r}")
+    if any(isinstance(k, bool) or not isinstance(k, int) for k in steps):
+        raise EnvConfigError(f"{what}: every age must be a whole number of control steps, got {list(steps)!r}")
+    if steps[0] != 0:
+        raise EnvConfigError(f"{what}: the first frame must be the present (age 0), got {list(steps)!r}")
+    if any(b <= a for a, b in zip(steps, steps[1:])):
+        raise EnvConfigError(f"{what}: ages must increase, got {list(steps)!r}")
+    if len(steps) > MAX_HISTORY_FRAMES or steps[-1] > MAX_HISTORY_AGE_STEPS:
+        raise EnvConfigError(f"{what}: at most {MAX_HISTORY_FRAMES} frames up to {MAX_HISTORY_AGE_STEPS} steps old, "
+                             f"got {list(steps)!r}")
+    return tuple(int(k) for k in steps)
 
 
 class EnvConfigError(ValueError):
@@ -58,6 +80,9 @@ class EnvConfig:
     ranges: dict[str, Any] = field(default_factory=dict)   # overrides of that generator's ranges
     randomize_vehicle: bool = False       # every episode draws a vehicle (minesar.sim.vehicle_noise)
     vehicle_ranges: dict[str, Any] = field(default_factory=dict)  # overrides of VehicleRandomization
+    # the UAV's observation: the frames at these ages (control steps), stacked newest first; [0] is
+    # one frame, the paper's observation (check_history_steps says why frames are spaced)
+    uav_history_steps: list[int] = field(default_factory=lambda: list(ONE_FRAME))
     # the layout's geometry as Layout.to_dict() gives it, used instead of loading ``layout``: set by
     # from_wire, so a remote actor builds the learner's layout without its file, or inline in a config
     layout_spec: dict[str, Any] | None = field(default=None, repr=False)
@@ -68,6 +93,8 @@ class EnvConfig:
             v = getattr(self, name)
             if isinstance(v, Mapping):
                 object.__setattr__(self, name, _plain(v))
+        if isinstance(self.uav_history_steps, tuple):
+            object.__setattr__(self, "uav_history_steps", list(self.uav_history_steps))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -104,6 +131,7 @@ class EnvConfig:
                 raise EnvConfigError(f"{where}.ranges.{k}: unknown for randomize={self.randomize}, "
                                      f"allowed: {sorted(known)}")
             _check_numbers(v, f"{where}.ranges.{k}")
+        check_history_steps(self.uav_history_steps, f"{where}.uav_history_steps")
         if self.vehicle_ranges and not self.randomize_vehicle:
             raise EnvConfigError(f"{where}.vehicle_ranges: given, but {where}.randomize_vehicle is false")
         try:
@@ -156,7 +184,15 @@ class EnvConfig:
         return {"randomize_layout": rnd if self.randomize == "layout" else False,
                 "randomize_obstacles": rnd if self.randomize == "obstacles" else False,
                 "randomize_mine": rnd if self.randomize == "mine" else False,
-                "vehicle_randomization": vehicle.to_dict() if vehicle is not None else None}
+                "vehicle_randomization": vehicle.to_dict() if vehicle is not None else None,
+                "uav_history_steps": tuple(self.uav_history_steps)}
+
+    def obs_dims(self) -> dict[str, int]:
+        """Each agent's observation width in this env (the UAV's frames stacked): what its policy
+        takes and what the learner accepts on the wire."""
+        from minesar.sim.spec import AGENTS, HISTORY_AGENTS, stacked_obs_dim
+        return {a: stacked_obs_dim(a, tuple(self.uav_history_steps) if a in HISTORY_AGENTS else ONE_FRAME)
+                for a in AGENTS}
 
     def make_env(self, stage: int = 2, seed: int | None = None, layout: Any = None, **overrides: Any):
         """A `MineEnv` of this env (``layout``: an already loaded base Layout, to load it once)."""
@@ -170,6 +206,8 @@ class EnvConfig:
         too when it is inline rather than a name or file)."""
         d = {"layout": self.layout, "randomize": self.randomize, "ranges": _plain(self.ranges),
              "randomize_vehicle": self.randomize_vehicle, "vehicle_ranges": _plain(self.vehicle_ranges)}
+        if tuple(self.uav_history_steps) != ONE_FRAME:   # one-frame runs keep their records as they were
+            d["uav_history_steps"] = list(self.uav_history_steps)
         if self.layout_spec is not None:
             d["layout_spec"] = _plain(self.layout_spec)
         return d
@@ -210,7 +248,9 @@ class EnvConfig:
         """One line for logs and progress: ``original, obstacles randomised, vehicle nominal``."""
         rnd = "fixed" if self.randomize == "none" else f"{self.randomize} randomised" + (
             f" ({', '.join(sorted(self.ranges))} widened)" if self.ranges else "")
-        return f"{self.layout}, {rnd}, vehicle {'randomised' if self.randomize_vehicle else 'nominal'}"
+        hist = "" if tuple(self.uav_history_steps) == ONE_FRAME else \
+            f", UAV frames {list(self.uav_history_steps)} steps old"
+        return f"{self.layout}, {rnd}, vehicle {'randomised' if self.randomize_vehicle else 'nominal'}{hist}"
 
     def conflicts(self, given: Mapping[str, Any]) -> list[str]:
         """The fields of ``given`` (what an actor's flags said) that differ from this env."""

@@ -138,3 +138,63 @@ def ugv_observation(ranges: list[float], position: tuple[float, float], yaw: flo
     if prev_action >= 0:
         out[n + prev_action] = 1.0
     return out
+
+
+# --- observation history: one agent's frames at fixed ages, stacked newest first -----------
+# Only the UAV stacks (env.uav_history_steps); the UGV's observation is always one frame.
+HISTORY_AGENTS: tuple[str, ...] = ("uav",)
+
+
+def stacked_obs_dim(agent: str, history_steps: tuple[int, ...] = (0,)) -> int:
+    """The width of ``agent``'s observation holding ``len(history_steps)`` frames."""
+    if agent not in HISTORY_AGENTS and len(history_steps) != 1:
+        raise ValueError(f"stacked_obs_dim: {agent!r} observes one frame, got ages {history_steps!r}")
+    return OBS_DIM[agent] * len(history_steps)
+
+
+def allowed_obs_dims(agent: str) -> tuple[int, ...]:
+    """Every observation width a run may give ``agent`` (one frame up to the most frames a stack
+    may hold): what the wire accepts before the run's own width is compared."""
+    from minesar.sim.env_config import MAX_HISTORY_FRAMES
+    frames = MAX_HISTORY_FRAMES if agent in HISTORY_AGENTS else 1
+    return tuple(OBS_DIM[agent] * k for k in range(1, frames + 1))
+
+
+class FrameHistory:
+    """Stacks one agent's frames at fixed ages (control steps, newest first, the first 0): the env
+    and the flight bridge both stack through this, so a policy trained on stacked frames flies on
+    the same stack. Before an episode has lasted as long as a frame's age, that frame is the
+    episode's first (what a vehicle that has just started has seen)."""
+
+    def __init__(self, agent: str, history_steps: tuple[int, ...]) -> None:
+        if not history_steps or history_steps[0] != 0 or any(b <= a for a, b in zip(history_steps, history_steps[1:])):
+            raise ValueError(f"FrameHistory: ages must start at 0 and increase, got {history_steps!r}")
+        self.agent, self.history_steps = agent, tuple(int(k) for k in history_steps)
+        self.frame_dim = OBS_DIM[agent]
+        self.width = stacked_obs_dim(agent, self.history_steps)
+        self._ring = np.zeros((self.history_steps[-1] + 1, self.frame_dim), np.float32)
+        self._newest = -1   # index of the newest frame in the ring; -1: no episode yet
+
+    def reset(self, frame: np.ndarray) -> np.ndarray:
+        """A new episode: every remembered frame is its first one."""
+        self._ring[:] = self._check(frame)
+        self._newest = 0
+        return self._stack()
+
+    def push(self, frame: np.ndarray) -> np.ndarray:
+        """One control step later: ``frame`` is the present; the stacked observation."""
+        if self._newest < 0:
+            raise ValueError("FrameHistory.push: call reset() with the episode's first frame first")
+        self._newest = (self._newest + 1) % len(self._ring)
+        self._ring[self._newest] = self._check(frame)
+        return self._stack()
+
+    def _check(self, frame: np.ndarray) -> np.ndarray:
+        f = np.asarray(frame, np.float32)
+        if f.shape != (self.frame_dim,):
+            raise ValueError(f"FrameHistory[{self.agent}]: frame shape {f.shape}, want ({self.frame_dim},)")
+        return f
+
+    def _stack(self) -> np.ndarray:
+        idx = [(self._newest - k) % len(self._ring) for k in self.history_steps]
+        return self._ring[idx].reshape(-1).copy()

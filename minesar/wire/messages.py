@@ -38,7 +38,7 @@ import msgpack
 import numpy as np
 
 from minesar.segment import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
+from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, allowed_obs_dims
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
 from minesar.wire.frame import VERSION as _FRAME_VERSION
@@ -234,19 +234,20 @@ def _pack(obj: dict, kind: str, max_bytes: int | None) -> bytes:
 
 
 # --------------------------------------------------------------------------- traj
-def _check_segment_arrays(agent: str, arrs: Mapping[str, Any], max_t: int) -> int:
-    """Check the seven arrays of a segment against the agent's spaces; return T."""
+def _check_segment_arrays(agent: str, arrs: Mapping[str, Any], max_t: int, obs_dim: int | None = None) -> int:
+    """Check the seven arrays of a segment against the agent's spaces (``obs_dim``: the run's
+    observation width, default one frame); return T."""
     for name in TRAJ_ARRAYS:
         if not isinstance(arrs[name], np.ndarray):
             raise WireError("type", f"traj[{agent}].{name}: not an array")
-    d = OBS_DIM[agent]
+    d = OBS_DIM[agent] if obs_dim is None else int(obs_dim)
     obs = arrs["obs"]
     if obs.ndim != 2 or obs.shape[1] != d:
         raise WireError("shape", f"traj[{agent}].obs: shape {obs.shape}, want (T, {d})")
     t = int(obs.shape[0])
     if not 1 <= t <= max_t:
         raise WireError("length", f"traj[{agent}]: T={t} outside 1..{max_t}")
-    problem = check_arrays(agent, dict(arrs), t)
+    problem = check_arrays(agent, dict(arrs), t, d)
     if problem is not None:
         reason, name, detail = problem
         raise WireError(reason, f"traj[{agent}].{name}: {detail}")
@@ -268,13 +269,14 @@ def _episode_from(d: Any, i: int) -> EpisodeStat:
 
 
 def encode_segment(run_id: str, actor_id: str, seg: Segment, *,
-                   max_bytes: int | None = None, max_t: int = MAX_T) -> bytes:
-    """Encode one segment; raises `WireError` if it breaks the contract or the size cap."""
+                   max_bytes: int | None = None, max_t: int = MAX_T, obs_dim: int | None = None) -> bytes:
+    """Encode one segment; raises `WireError` if it breaks the contract or the size cap
+    (``obs_dim``: the run's observation width, default one frame)."""
     validate_run_id(run_id)
     validate_actor_id(actor_id)
     agent = validate_agent(seg.agent)
     arrs = {n: getattr(seg, n) for n in TRAJ_ARRAYS}
-    t = _check_segment_arrays(agent, arrs, max_t)
+    t = _check_segment_arrays(agent, arrs, max_t, obs_dim)
     if len(seg.episodes) > t:
         raise WireError("too_large", f"traj: {len(seg.episodes)} episodes in {t} steps")
     eps = []
@@ -297,11 +299,13 @@ def _episode_dict(e: EpisodeStat) -> dict:
 
 def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | None = None,
                    agent: str | None = None, max_bytes: int | None = None,
-                   max_t: int = MAX_T) -> tuple[str, Segment]:
+                   max_t: int = MAX_T, obs_dims: Mapping[str, int] | None = None) -> tuple[str, Segment]:
     """Decode and validate a ``traj`` message; return ``(actor_id, segment)``.
 
     ``run_id`` / ``actor_id`` / ``agent``, when given (e.g. parsed from the Zenoh
-    key), must match the message ("run_id", "actor_id", "unknown_agent").
+    key), must match the message ("run_id", "actor_id", "unknown_agent"). ``obs_dims``: the
+    run's observation width per agent (frames stacked); default one frame each. A segment of
+    another width is refused ("shape"), so a peer cannot make the learner hold wider arrays.
     """
     obj = _unpack(data, "traj", max_bytes, max_t)
     _run_id(obj["run_id"], run_id)
@@ -315,7 +319,7 @@ def decode_segment(data: bytes, run_id: str | None = None, *, actor_id: str | No
     _check_keys(raw, frozenset(TRAJ_ARRAYS), "traj.arrays")
     limit = _max_bytes("traj", max_bytes)
     arrs = {n: decode_array(raw[n], what=f"traj.{n}", max_bytes=limit) for n in TRAJ_ARRAYS}
-    t = _check_segment_arrays(ag, arrs, max_t)
+    t = _check_segment_arrays(ag, arrs, max_t, (obs_dims or {}).get(ag))
     eps_raw = obj["episodes"]
     if not isinstance(eps_raw, list):
         raise WireError("type", "traj.episodes: not a list")
@@ -354,8 +358,9 @@ def check_net_kwargs(agent: str, kwargs: Any) -> dict[str, Any]:
         raise WireError("architecture", f"{what}: unknown {sorted(repr(x)[:40] for x in extra)[:5]}")
     spec = ACTION_SPECS[agent]
     out = dict(kwargs)
-    if _int(kwargs["obs_dim"], what + ".obs_dim") != OBS_DIM[agent]:
-        raise WireError("architecture", f"{what}.obs_dim: {kwargs['obs_dim']}, agent {agent!r} has {OBS_DIM[agent]}")
+    if _int(kwargs["obs_dim"], what + ".obs_dim") not in allowed_obs_dims(agent):
+        raise WireError("architecture", f"{what}.obs_dim: {kwargs['obs_dim']}, agent {agent!r} observes "
+                                        f"{OBS_DIM[agent]} per frame, {list(allowed_obs_dims(agent))} in all")
     if kwargs["action_kind"] != spec.kind:
         raise WireError("architecture", f"{what}.action_kind: {str(kwargs['action_kind'])[:20]!r}, "
                                         f"agent {agent!r} has {spec.kind!r}")
@@ -450,7 +455,7 @@ def _check_agent_weights(agent: str, net: Mapping[str, np.ndarray], norm: ObsNor
     for name, a in net.items():
         if not is_finite(a):
             raise WireError("nonfinite", f"{what}.net[{name}]: non-finite values")
-    d = OBS_DIM[agent]
+    d = int(net_kwargs["obs_dim"])   # an allowed width: check_net_tensors checked the architecture
     for nm in ("mean", "var"):
         a = getattr(norm, nm)
         if not isinstance(a, np.ndarray):

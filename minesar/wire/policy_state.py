@@ -7,7 +7,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from minesar.sim.spec import OBS_DIM
 from minesar.wire.messages import AgentWeights, ObsNorm, WeightsMessage
 
 POLICY_FORMAT_VERSION = 1  # = minesar.nn.policy.POLICY_FORMAT_VERSION (checked by a test)
@@ -27,7 +26,7 @@ def from_wire(agent: str, w: AgentWeights, version: int, stage: int) -> dict[str
     return {
         "format_version": POLICY_FORMAT_VERSION,
         "agent": agent,
-        "obs_dim": OBS_DIM[agent],
+        "obs_dim": int(kw["obs_dim"]),   # the wire checked it is one of the agent's allowed widths
         "action_spec": {"kind": kw.get("action_kind"), "dim": int(kw.get("action_dim", -1))},
         "net_kwargs": kw,
         "state_dict": dict(w.net),

@@ -1043,7 +1043,8 @@ EXACT = [
     ("wd_kwargs_nan", lambda: decode_weights(mut_w(lambda a: _set(a, ["net_kwargs", "norm_clip"], math.nan))),
      "nonfinite", "weights[uav].net_kwargs.norm_clip: nan"),
     ("wd_kwargs_arch", lambda: decode_weights(mut_w(lambda a: _set(a, ["net_kwargs", "obs_dim"], 33))),
-     "architecture", "weights[uav].net_kwargs.obs_dim: 33, agent 'uav' has 34"),
+     "architecture", "weights[uav].net_kwargs.obs_dim: 33, agent 'uav' observes 34 per frame, "
+     "[34, 68, 102, 136, 170, 204, 238, 272] in all"),
     ("wd_norm_type", lambda: decode_weights(mut_w(lambda a: a.update(obs_norm=[1]))), "type",
      "weights[uav].obs_norm: expected map, got list"),
     ("wd_norm_keys", lambda: decode_weights(mut_w(lambda a: a["obs_norm"].pop("count"))), "missing_key",
@@ -1111,7 +1112,7 @@ EXACT = [
     ("nk_unknown", lambda: M.check_net_kwargs("uav", dict(KW, **LONG_KEYS)), "architecture",
      f"weights[uav].net_kwargs: unknown {LONG_REPRS}"),
     ("nk_obs_dim", lambda: M.check_net_kwargs("ugv", dict(net_kwargs_for("ugv"), obs_dim=35)), "architecture",
-     "weights[ugv].net_kwargs.obs_dim: 35, agent 'ugv' has 34"),
+     "weights[ugv].net_kwargs.obs_dim: 35, agent 'ugv' observes 34 per frame, [34] in all"),
     ("nk_obs_dim_type", lambda: M.check_net_kwargs("uav", dict(KW, obs_dim="34")), "type",
      "weights[uav].net_kwargs.obs_dim: str, want int"),
     ("nk_action_kind", lambda: M.check_net_kwargs("uav", dict(KW, action_kind="d" * 30)), "architecture",
