@@ -41,7 +41,7 @@ from deploy import px4
 from deploy.autopilot import HOVER_PARAM, PX4, Profile, profile_for
 from deploy.envelope import TiltGuard
 from deploy.link import UdpLink
-from deploy.manifest import load_manifest, ugv_command_table
+from deploy.manifest import history_steps, load_manifest, ugv_command_table
 from deploy.runtime import OnnxPolicy
 from deploy.tlog import TlogWriter
 from minesar.mavlink import FrameReader, FrameWriter, TelemetryDecoder
@@ -54,6 +54,7 @@ from minesar.mavlink.ugv_setpoint import UGVSetpoint, encode_ugv_setpoint
 from minesar.mavlink.observation import SensorGeometry, UAVObserver, UGVObserver
 from minesar.mavlink.telemetry import Attitude, AttitudeQuaternion, LocalPositionNED
 from minesar.rotation import same_hemisphere, yaw_rad
+from minesar.sim.history import FrameHistory
 from minesar.stats import percentile, wilson_interval
 
 M = mavlink2
@@ -148,7 +149,10 @@ class FlightBridge:
         agents = self.manifest["agents"]
         geom = SensorGeometry.from_dict(self.manifest["sensors"])
         self.scales = CommandScales.from_dict(agents["uav"]["action"]["command_scales"])
-        self.policies = {"uav": OnnxPolicy(d / agents["uav"]["model"]["file"], "uav")}
+        # a policy trained on stacked frames flies on the same stack, one frame per setpoint tick
+        ages = history_steps(self.manifest, "uav")
+        self.uav_frames = FrameHistory("uav", ages) if len(ages) > 1 else None
+        self.policies = {"uav": OnnxPolicy(d / agents["uav"]["model"]["file"], "uav", frames=len(ages))}
         self.uav_obs = UAVObserver(geom)
         self.ugv_obs = UGVObserver(geom)
         self.sides: dict[str, VehicleSide] = {"uav": self._side("uav", uav, UAV_SYSTEM_ID, signing_key)}
@@ -197,6 +201,7 @@ class FlightBridge:
                            TelemetryDecoder(source_system=sysid))
 
     def _reset_actions(self) -> None:
+        self.uav_frames_started = False   # the next episode's first frame refills the history
         self.uav_sent = np.zeros(4, np.float32)
         self.uav_prev = np.zeros(4, np.float32)
         self.ugv_sent = -1
@@ -232,6 +237,12 @@ class FlightBridge:
             cmd = RateThrustCommand(0.0, 0.0, 0.0, self.scales.hover_thrust)
         else:
             obs = self.uav_obs.observation(self.uav_prev)
+            if self.uav_frames is not None:   # the episode's history starts at its first running tick
+                if self.running and self.uav_frames_started:
+                    obs = self.uav_frames.push(obs)
+                else:
+                    obs = self.uav_frames.reset(obs)
+                    self.uav_frames_started = self.running
             act = np.clip(self.policies["uav"].act(obs), -1.0, 1.0).astype(np.float32)
             cmd = action_to_command(act, self.scales)
             guard = self.tilt_guard_mode if self.tilt_guard_mode is not None else side.profile is not PX4

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from deploy.manifest import (AUTOPILOT_COMPONENT, SCHEMA, SCHEMA_VERSION, UAV_SYSTEM_ID, UGV_SYSTEM_ID,
-                             ManifestError, action_mapping, load_manifest, observation_fields, sha256_file)
+                             ManifestError, action_mapping, history_steps, load_manifest, observation_fields,
+                             sha256_file)
 
 UAV_TOLERANCE = 1e-5
 OPSET = 18
@@ -76,7 +77,7 @@ def export_onnx(policy: Any, path: Path) -> None:
 
 
 def record_observations(policies: dict[str, Any], layout: str, n: int = PARITY_OBSERVATIONS, seed: int = 12345,
-                        envs: int = 16) -> dict[str, np.ndarray]:
+                        envs: int = 16, uav_history_steps: tuple[int, ...] = (0,)) -> dict[str, np.ndarray]:
     """``n`` observations per agent from stage-2 episodes driven by the policies' stochastic
     actions (wider coverage than the deterministic path, still on the policies' distribution).
     Repeatable for one ``seed``: each policy's sampler is seeded (single observations take the
@@ -88,7 +89,7 @@ def record_observations(policies: dict[str, Any], layout: str, n: int = PARITY_O
     for k, agent in enumerate(sorted(policies)):
         policies[agent].seed(seed + k)
     stage = 2 if "ugv" in policies else 1
-    pool = [make_env(layout, stage=stage) for _ in range(envs)]
+    pool = [make_env(layout, stage=stage, uav_history_steps=uav_history_steps) for _ in range(envs)]
     obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(pool)]
     got: dict[str, list[np.ndarray]] = {a: [] for a in policies}
     next_seed = seed + envs
@@ -164,7 +165,7 @@ def _version(dist: str) -> str | None:
 
 
 def build_manifest(policies: dict[str, Any], layout: str, source: Path, parity: dict[str, Any],
-                   directory: Path) -> dict[str, Any]:
+                   directory: Path, uav_history_steps: tuple[int, ...] = (0,)) -> dict[str, Any]:
     from minesar.mavlink.observation import SensorGeometry
     from minesar.sim import make_env
     env = make_env(layout)
@@ -185,6 +186,8 @@ def build_manifest(policies: dict[str, Any], layout: str, source: Path, parity: 
             "action": action_mapping(agent, env.command_scales, env.ugv_params.turn_rate, env.ugv_params.speed_scale),
             "policy_version": pol.policy_version, "stage": pol.stage,
         }
+    if tuple(uav_history_steps) != (0,):   # the frames the UAV model takes, stacked newest first
+        agents["uav"]["history_steps"] = list(uav_history_steps)
     return {
         "schema": SCHEMA, "schema_version": SCHEMA_VERSION,
         "control_hz": float(envm["control_hz"]),
@@ -210,6 +213,13 @@ def build_manifest(policies: dict[str, Any], layout: str, source: Path, parity: 
     }
 
 
+def _history_of(source: Path) -> tuple[int, ...]:
+    """The UAV's frame ages the source run observed (its recorded env); (0,) when it records none."""
+    from minesar.eval import recorded_env
+    env = recorded_env(source)
+    return tuple(env.uav_history_steps) if env is not None else (0,)
+
+
 def export(source: str | Path, out: str | Path, layout: str | None = None,
            parity_observations: int = PARITY_OBSERVATIONS) -> dict[str, Any]:
     """Export ``source`` into ``out``; returns the manifest. Raises ManifestError on failed parity."""
@@ -219,15 +229,17 @@ def export(source: str | Path, out: str | Path, layout: str | None = None,
     src = Path(source)
     policies, _ = load_agents(src)
     layout = layout or _source_info(src)["layout"]
+    history = _history_of(src)
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     for agent, pol in policies.items():
         export_onnx(pol, d / f"{agent}.onnx")
-    parity = check_parity(policies, d, record_observations(policies, layout, parity_observations))
+    parity = check_parity(policies, d, record_observations(policies, layout, parity_observations,
+                                                           uav_history_steps=history))
     bad = parity_ok(parity)
     if bad:
         raise ManifestError(f"export parity failed: {'; '.join(bad)}")
-    manifest = build_manifest(policies, layout, src, parity, d)
+    manifest = build_manifest(policies, layout, src, parity, d, uav_history_steps=history)
     tmp = d / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=2))
     tmp.replace(d / "manifest.json")
@@ -246,7 +258,8 @@ def verify(directory: str | Path, parity_observations: int = PARITY_OBSERVATIONS
         raise ManifestError(f"{d}: source {src} named in the manifest is not here; hashes are fine, parity not checked")
     policies, _ = load_agents(src)
     policies = {a: p for a, p in policies.items() if a in m["agents"]}
-    parity = check_parity(policies, d, record_observations(policies, m["layout"], parity_observations))
+    parity = check_parity(policies, d, record_observations(policies, m["layout"], parity_observations,
+                                                           uav_history_steps=history_steps(m)))
     bad = parity_ok(parity)
     if bad:
         raise ManifestError(f"{d}: parity failed: {'; '.join(bad)}")

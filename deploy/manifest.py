@@ -16,6 +16,7 @@ from minesar.mavlink.commands import TYPE_MASK_IGNORE_ATTITUDE, CommandScales
 from minesar.mavlink.ids import AUTOPILOT_COMPONENT, UAV_SYSTEM_ID, UGV_SYSTEM_ID
 from minesar.mavlink.ugv_setpoint import UGV_FRAME, UGV_TYPE_MASK
 from minesar.mavlink.observation import SensorGeometry
+from minesar.sim.history import HISTORY_AGENTS, ONE_FRAME, HistoryError, check_history_steps
 from minesar.sim.spec import (OBS_DIM, OBS_SLICES, UAV_ACTION_NAMES, UAV_DOWN_BEAM_ANGLES_DEG,
                               UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS, UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS)
 
@@ -119,6 +120,13 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def history_steps(manifest: Mapping[str, Any], agent: str = "uav") -> tuple[int, ...]:
+    """The ages (control steps) of the frames ``agent``'s model takes stacked, newest first; (0,)
+    when the manifest names none (a one-frame policy, every manifest before observation history)."""
+    steps = manifest["agents"][agent].get("history_steps")
+    return ONE_FRAME if steps is None else tuple(steps)
+
+
 def load_manifest(directory: str | Path, check_hashes: bool = True) -> dict[str, Any]:
     """Read and check ``DIR/manifest.json``: schema, observation layout against this code, hashes."""
     d = Path(directory)
@@ -149,6 +157,17 @@ def load_manifest(directory: str | Path, check_hashes: bool = True) -> dict[str,
         got = [(f.get("name"), f.get("index")) for f in spec.get("observation", [])]
         if got != want:
             raise ManifestError(f"{path}: {agent} observation layout {got} differs from this code's {want}")
+        if "history_steps" in spec:
+            if agent not in HISTORY_AGENTS:
+                raise ManifestError(f"{path}: {agent} observes one frame, the manifest gives history_steps")
+            try:
+                check_history_steps(spec["history_steps"], f"{agent}.history_steps")
+            except HistoryError as e:
+                raise ManifestError(f"{path}: {e}") from None
+        width = OBS_DIM[agent] * len(history_steps(m, agent))
+        shape = spec.get("model", {}).get("input", {}).get("shape")
+        if shape is not None and list(shape)[-1:] != [width]:
+            raise ManifestError(f"{path}: {agent} model input {shape}, its observation is {width} wide")
         model = spec.get("model", {})
         f = d / str(model.get("file", ""))
         if not f.is_file():

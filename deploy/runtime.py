@@ -12,7 +12,9 @@ from minesar.sim.spec import OBS_DIM
 class OnnxPolicy:
     """``act(obs)`` for one observation: UAV float32 [4] in [-1, 1], UGV the Table I index."""
 
-    def __init__(self, path: str | Path, agent: str) -> None:
+    def __init__(self, path: str | Path, agent: str, frames: int = 1) -> None:
+        """``frames``: how many observation frames the model takes stacked (the manifest's
+        ``history_steps``; 1 for the paper's one-frame observation)."""
         import onnxruntime as ort
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
@@ -23,8 +25,10 @@ class OnnxPolicy:
         except Exception as e:  # onnxruntime raises its own exception types for bad files
             raise ValueError(f"{path}: not a loadable ONNX model ({e})") from None
         inp = self.session.get_inputs()[0]
-        if inp.name != "obs" or inp.shape[-1] != OBS_DIM[agent]:
-            raise ValueError(f"{path}: input {inp.name!r} {inp.shape}, want 'obs' [N, {OBS_DIM[agent]}] for {agent}")
+        width = OBS_DIM[agent] * int(frames)
+        if inp.name != "obs" or inp.shape[-1] != width:
+            raise ValueError(f"{path}: input {inp.name!r} {inp.shape}, want 'obs' [N, {width}] for {agent} "
+                             f"({frames} frame{'s' if frames != 1 else ''})")
         self.agent = agent
         self.times_us: list[float] = []
 

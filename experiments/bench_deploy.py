@@ -59,8 +59,9 @@ def inference_times(model: Path, policy_dir: Path, n: int = 2000) -> dict:
     pols, _ = load_agents(model)
     out = {}
     for agent, pol in pols.items():
-        onnx = OnnxPolicy(policy_dir / f"{agent}.onnx", agent)
-        x = np.random.default_rng(0).normal(size=(n, OBS_DIM[agent])).astype(np.float32)
+        width = pol.model.obs_dim   # one frame, or the UAV's stacked frames
+        onnx = OnnxPolicy(policy_dir / f"{agent}.onnx", agent, frames=width // OBS_DIM[agent])
+        x = np.random.default_rng(0).normal(size=(n, width)).astype(np.float32)
         xn = torch.from_numpy(pol.normalizer.normalize(x))
         ts_policy, ts_onnx, ts_torch = [], [], []
         for i in range(n):  # interleaved, so load changes hit all alike

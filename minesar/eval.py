@@ -227,6 +227,16 @@ def recorded_env(path: str | Path) -> EnvConfig | None:
                                where=f"{p}: provenance.env")
 
 
+def observed_as_trained(env: EnvConfig, checkpoint: str | Path) -> EnvConfig:
+    """``env``'s world, observed as the checkpoint's run observed it: the env (a flag's layout, a
+    benchmark's) chooses the world, and what the UAV observes (its stacked frames,
+    ``uav_history_steps``) is its policy's, so a stacked policy evaluates anywhere."""
+    rec = recorded_env(checkpoint)
+    if rec is None or rec.uav_history_steps == env.uav_history_steps:
+        return env
+    return env.replace(uav_history_steps=list(rec.uav_history_steps))
+
+
 def legacy_env(layout: str = "original", randomize_layout: bool = False, vehicle_scale: float | None = None,
                vehicle: dict | None = None, randomize_mine: bool | dict = False) -> EnvConfig:
     """The `EnvConfig` of `evaluate`'s older keyword arguments."""
@@ -257,6 +267,7 @@ def evaluate(checkpoint: str | Path, layout: str = "original", episodes: int = 1
     if env is None:
         env = legacy_env(layout, randomize_layout, vehicle_scale, vehicle, randomize_mine)
     checkpoint = resolve_checkpoint(checkpoint)  # once: the workers read the same file
+    env = observed_as_trained(env, checkpoint)
     policies, trained_stage = load_agents(checkpoint)
     stage = stage or trained_stage
     if stage == 2 and "ugv" not in policies:
@@ -320,10 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         if env is None:
             env = legacy_env(args.layout or "original", args.randomize_layout, args.randomize_vehicle,
                              randomize_mine=args.randomize_mine)
-            # the flags choose the world; what the UAV observes (its stacked frames) is the policy's
-            rec = recorded_env(resolve_checkpoint(args.checkpoint)) if told else None
-            if rec is not None and rec.uav_history_steps != env.uav_history_steps:
-                env = env.replace(uav_history_steps=list(rec.uav_history_steps))
+
         res = evaluate(args.checkpoint, episodes=args.episodes, workers=args.workers, seed=args.seed,
                        stage=args.stage, env=env)
         res["vehicle_scale"] = args.randomize_vehicle

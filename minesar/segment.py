@@ -64,7 +64,7 @@ SEGMENT_ARRAYS = ("obs", "actions", "logp", "rewards", "terminated", "truncated"
 def array_spec(agent: str, t: int, obs_dim: int | None = None) -> dict[str, tuple[tuple[int, ...], type]]:
     """(shape, dtype) of each array of a T-step segment of ``agent``: the one definition the
     in-process path and the wire both check against. ``obs_dim``: the run's observation width
-    (frames stacked, `minesar.sim.spec.stacked_obs_dim`); default one frame."""
+    (frames stacked, `minesar.sim.history.stacked_obs_dim`); default one frame."""
     d = OBS_DIM[agent] if obs_dim is None else int(obs_dim)
     spec = ACTION_SPECS[agent]
     return {

@@ -28,7 +28,8 @@ from minesar.nn.fast import NumpyPolicyNet, single_thread_blas
 from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.serialize import atomic_torch_save, from_safe, safe_torch_load, to_safe
-from minesar.sim.spec import ACTION_SPECS, OBS_DIM, ActionSpec, allowed_obs_dims
+from minesar.sim.history import allowed_obs_dims
+from minesar.sim.spec import ACTION_SPECS, OBS_DIM, ActionSpec
 
 POLICY_FORMAT_VERSION = 1
 _REQUIRED = ("format_version", "agent", "obs_dim", "action_spec", "net_kwargs", "state_dict", "normalizer")

@@ -41,11 +41,11 @@ from pettingzoo import ParallelEnv
 from minesar.mavlink.commands import (CommandDecoder, CommandEncoder, CommandScales, RateThrustCommand,
                                       action_to_command, command_to_action)
 from minesar.rotation import roll_pitch_yaw_rad
-from minesar.sim.env_config import ONE_FRAME, check_history_steps
+from minesar.sim.history import ONE_FRAME, FrameHistory, check_history_steps
 from minesar.sim.layout import JITTER_RANGES, LAYOUT_RANGES, MINE_RANGES, Layout, jitter_layout, range_overrides, load_layout, random_layout, random_mine
 from minesar.sim.readings import UAVReadings, UGVReadings
 from minesar.sim.rewards import RewardParams, uav_terms, ugv_terms
-from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS, FrameHistory,
+from minesar.sim.spec import (UAV_DOWN_BEAM_ANGLES_DEG, UAV_FORWARD_BEAM_ANGLES_DEG, UGV_ACTIONS,
                               UGV_BEAM_ANGLES_DEG, UGV_NUM_ACTIONS, stage_agents, uav_observation, ugv_observation)
 from minesar.sim.uav import UAVDynamics, UAVParams, UAVState
 from minesar.sim.ugv import UGVParams, UGVState, UGVVelocity, ugv_move, ugv_step
@@ -140,8 +140,8 @@ class MineEnv(ParallelEnv):
         self._cmd_queue: deque[RateThrustCommand] = deque()
         self.possible_agents = ["uav", "ugv"]
         self.agents: list[str] = []
-        # the UAV's frames at these ages, stacked newest first (minesar.sim.env_config.check_history_steps)
-        self.uav_history_steps = check_history_steps(list(uav_history_steps), "uav_history_steps")
+        # the UAV's frames at these ages, stacked newest first (minesar.sim.history)
+        self.uav_history_steps = check_history_steps(uav_history_steps, "uav_history_steps")
         self._uav_frames = FrameHistory("uav", self.uav_history_steps) if self.uav_history_steps != ONE_FRAME else None
         self.observation_spaces = {a: _obs_space(a, self.uav_history_steps if a == "uav" else ONE_FRAME)
                                    for a in self.possible_agents}

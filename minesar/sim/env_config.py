@@ -23,28 +23,6 @@ from typing import Any, Mapping
 #   mine:      every geometric field a mine varies, and the start poses (random_mine)
 RANDOMIZATIONS: tuple[str, ...] = ("none", "obstacles", "layout", "mine")
 _KEYS = ("layout", "randomize", "ranges", "randomize_vehicle", "vehicle_ranges", "uav_history_steps", "layout_spec")
-ONE_FRAME: tuple[int, ...] = (0,)   # the paper's observation: the UAV sees the present only
-MAX_HISTORY_FRAMES = 8              # frames one stacked observation may hold
-MAX_HISTORY_AGE_STEPS = 300         # the oldest frame's age in control steps (30 s at 10 Hz)
-
-
-def check_history_steps(steps: Any, what: str = "env.uav_history_steps") -> tuple[int, ...]:
-    """The ages, in control steps, of the frames a stacked observation holds, newest first: ``[0]``
-    is one frame (the default), ``[0, 10, 20, 40]`` the present and the views 1, 2 and 4 s ago.
-    Frames spaced over seconds, not consecutive ones: one look down a branch lasts seconds, and
-    the UAV is to remember it (docs/learning.md, "Observation history")."""
-    if not isinstance(steps, (list, tuple)) or not steps:
-        raise EnvConfigError(f"{what}: expected a list of frame ages in control steps, e.g. [0, 10, 20], got {steps!r}")
-    if any(isinstance(k, bool) or not isinstance(k, int) for k in steps):
-        raise EnvConfigError(f"{what}: every age must be a whole number of control steps, got {list(steps)!r}")
-    if steps[0] != 0:
-        raise EnvConfigError(f"{what}: the first frame must be the present (age 0), got {list(steps)!r}")
-    if any(b <= a for a, b in zip(steps, steps[1:])):
-        raise EnvConfigError(f"{what}: ages must increase, got {list(steps)!r}")
-    if len(steps) > MAX_HISTORY_FRAMES or steps[-1] > MAX_HISTORY_AGE_STEPS:
-        raise EnvConfigError(f"{what}: at most {MAX_HISTORY_FRAMES} frames up to {MAX_HISTORY_AGE_STEPS} steps old, "
-                             f"got {list(steps)!r}")
-    return tuple(int(k) for k in steps)
 
 
 class EnvConfigError(ValueError):
@@ -81,8 +59,8 @@ class EnvConfig:
     randomize_vehicle: bool = False       # every episode draws a vehicle (minesar.sim.vehicle_noise)
     vehicle_ranges: dict[str, Any] = field(default_factory=dict)  # overrides of VehicleRandomization
     # the UAV's observation: the frames at these ages (control steps), stacked newest first; [0] is
-    # one frame, the paper's observation (check_history_steps says why frames are spaced)
-    uav_history_steps: list[int] = field(default_factory=lambda: list(ONE_FRAME))
+    # one frame, the paper's observation (minesar.sim.history says why frames are spaced)
+    uav_history_steps: list[int] = field(default_factory=lambda: [0])   # minesar.sim.history
     # the layout's geometry as Layout.to_dict() gives it, used instead of loading ``layout``: set by
     # from_wire, so a remote actor builds the learner's layout without its file, or inline in a config
     layout_spec: dict[str, Any] | None = field(default=None, repr=False)
@@ -131,7 +109,11 @@ class EnvConfig:
                 raise EnvConfigError(f"{where}.ranges.{k}: unknown for randomize={self.randomize}, "
                                      f"allowed: {sorted(known)}")
             _check_numbers(v, f"{where}.ranges.{k}")
-        check_history_steps(self.uav_history_steps, f"{where}.uav_history_steps")
+        from minesar.sim.history import HistoryError, check_history_steps
+        try:
+            check_history_steps(self.uav_history_steps, f"{where}.uav_history_steps")
+        except HistoryError as e:
+            raise EnvConfigError(str(e)) from None
         if self.vehicle_ranges and not self.randomize_vehicle:
             raise EnvConfigError(f"{where}.vehicle_ranges: given, but {where}.randomize_vehicle is false")
         try:
@@ -190,7 +172,8 @@ class EnvConfig:
     def obs_dims(self) -> dict[str, int]:
         """Each agent's observation width in this env (the UAV's frames stacked): what its policy
         takes and what the learner accepts on the wire."""
-        from minesar.sim.spec import AGENTS, HISTORY_AGENTS, stacked_obs_dim
+        from minesar.sim.history import HISTORY_AGENTS, ONE_FRAME, stacked_obs_dim
+        from minesar.sim.spec import AGENTS
         return {a: stacked_obs_dim(a, tuple(self.uav_history_steps) if a in HISTORY_AGENTS else ONE_FRAME)
                 for a in AGENTS}
 
@@ -206,7 +189,7 @@ class EnvConfig:
         too when it is inline rather than a name or file)."""
         d = {"layout": self.layout, "randomize": self.randomize, "ranges": _plain(self.ranges),
              "randomize_vehicle": self.randomize_vehicle, "vehicle_ranges": _plain(self.vehicle_ranges)}
-        if tuple(self.uav_history_steps) != ONE_FRAME:   # one-frame runs keep their records as they were
+        if list(self.uav_history_steps) != [0]:   # one-frame runs keep their records as they were
             d["uav_history_steps"] = list(self.uav_history_steps)
         if self.layout_spec is not None:
             d["layout_spec"] = _plain(self.layout_spec)
@@ -248,7 +231,7 @@ class EnvConfig:
         """One line for logs and progress: ``original, obstacles randomised, vehicle nominal``."""
         rnd = "fixed" if self.randomize == "none" else f"{self.randomize} randomised" + (
             f" ({', '.join(sorted(self.ranges))} widened)" if self.ranges else "")
-        hist = "" if tuple(self.uav_history_steps) == ONE_FRAME else \
+        hist = "" if list(self.uav_history_steps) == [0] else \
             f", UAV frames {list(self.uav_history_steps)} steps old"
         return f"{self.layout}, {rnd}, vehicle {'randomised' if self.randomize_vehicle else 'nominal'}{hist}"
 

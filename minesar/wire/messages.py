@@ -38,7 +38,8 @@ import msgpack
 import numpy as np
 
 from minesar.segment import SEGMENT_ARRAYS, EpisodeStat, Segment, check_arrays
-from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, allowed_obs_dims
+from minesar.sim.history import allowed_obs_dims
+from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM
 from minesar.wire.arrays import decode_array, encode_array, is_finite
 from minesar.wire.errors import WireError
 from minesar.wire.frame import VERSION as _FRAME_VERSION

@@ -176,3 +176,32 @@ def test_the_learner_asks_for_one_and_a_half_of_its_largest_buffer():
     assert LearnerService.fleet_pace(cfg) == 6144
     cfg.agents["ugv"].buffer_size = 10240
     assert LearnerService.fleet_pace(cfg) == 15360
+
+
+def test_weights_whose_width_is_not_the_travelled_envs_are_dropped():
+    """A one-frame policy in a message whose env stacks the UAV's frames (or the other way
+    round) would take the wrong observation: the actor drops it ('install') and builds nothing."""
+    actor = Actor(ActorOptions(actor_id="a-0", run_id="t", connect=[]), make_collector=FakeCollector)
+    actor._pending = weights(1, env=jitter_env(uav_history_steps=[0, 10]).to_wire())
+    assert not actor._adopt()
+    assert actor.bad_weights_by_reason == {"install": 1} and actor.col is None
+
+
+def test_a_stacked_run_s_weights_install_into_a_collector_of_its_env():
+    from minesar.collector import Collector
+    env = jitter_env(uav_history_steps=[0, 4])
+    cfg = default_config()
+    cfg.env = env
+    states = {}
+    for a in ("uav", "ugv"):
+        ac = cfg.agents[a]
+        ac.hidden_units, ac.curiosity_enabled = 16, False
+        states[a] = AgentTrainer(a, ac, cfg).policy_state(1)
+    assert states["uav"]["obs_dim"] == 2 * 34 and states["ugv"]["obs_dim"] == 34
+    col = Collector(EnvConfig.from_wire(env.to_wire()), num_envs=2, stage=1, seed=4)
+    col.set_weights(states, 1, 1)
+    segs, _ = col.collect(8)
+    assert {s.obs.shape[1] for s in segs if s.agent == "uav"} == {68}
+    one_frame = Collector(jitter_env(), num_envs=1, stage=1, seed=4)
+    with pytest.raises(ValueError, match="obs_dim 68, this env observes 34"):
+        one_frame.set_weights(states, 1, 1)
