@@ -103,6 +103,15 @@ VARIANTS: tuple[Variant, ...] = (
     # the protocol's obstacles redrawn; the seed order is deep-victim's (the recipe's misses first)
     Variant("branch-obstacles", "recipe + 1-4 obstacles at the fork and in the branches",
             {"env.ranges.branch_obstacles": [1, 4]}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # observation history over deep victims (docs/learning.md, "Observation history"): the UAV
+    # also sees the frames of 1, 2 and 4 s ago (minesar.sim.history), so it can remember having
+    # looked down a branch, and deep victims (deep-victim, above) make it look and come back. The
+    # most-missed complex failure (the UAV short: it takes one branch whatever the draw) is what
+    # both act on. Seed order fixed before any seed ran: deep-victim's misses (1, 5, 6) first, then
+    # the recipe's (9, 4, 3), then the rest
+    Variant("history-deep", "recipe + deep victims + the UAV's frames of 1, 2 and 4 s ago",
+            {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40]},
+            (1, 5, 6, 9, 4, 3, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

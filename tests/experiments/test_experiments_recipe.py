@@ -165,3 +165,18 @@ def test_misses_are_counted_by_their_first_shortfall(tmp_path):
     del no_arrival["final"]["complex"]["uav_arrival_rate"]
     with pytest.raises(ValueError, match="uav_arrival_rate"):
         recipe_table.miss_kind(no_arrival)   # a complex miss without the UAV's figure cannot be split
+
+
+def test_every_variants_config_is_one_the_learner_accepts(tmp_path):
+    """A variant whose overrides the learner refuses would fail only when its turn comes in a
+    sweep of hours: each is loaded here as recipe_seeds writes it."""
+    import yaml
+
+    from experiments.recipe_seeds import RECIPE
+    from learner.config import load_config
+    for v in VARIANTS:
+        path = tmp_path / f"{v.name}.yaml"
+        path.write_text(yaml.safe_dump(apply_overrides(yaml.safe_load(RECIPE.read_text()), v.overrides)))
+        cfg = load_config(path)
+        assert cfg.env.layout == "original", v.name      # every variant trains on original only
+    assert load_config(tmp_path / "history-deep.yaml").env.obs_dims()["uav"] == 4 * 34
