@@ -150,6 +150,7 @@ class Actor:
         env that is not valid, or that the policies still refuse, is dropped and counted
         (``bad_weights``, sent in every status); the actor keeps the policy it has and goes on.
         Raises `EnvConflict` when this actor's env flags contradict the learner's env."""
+        from minesar.collector import check_policy_widths
         from minesar.nn.policy import Policy
         from minesar.sim.env_config import EnvConfigError
         from minesar.wire.policy_state import policies_from_message
@@ -174,12 +175,9 @@ class Actor:
         states = policies_from_message(msg)
         try:
             # build every policy aside first: a refusal must not leave some agents replaced
-            dims = env.obs_dims()   # a policy must take the observation its own env gives
             for agent, st in states.items():
                 Policy.from_state(st, agent, source=f"weights v{msg.version}[{agent}]")
-                if int(st["obs_dim"]) != dims[agent]:
-                    raise ValueError(f"weights v{msg.version}[{agent}]: obs_dim {st['obs_dim']}, the message's env "
-                                     f"observes {dims[agent]} ({env.describe()})")
+            check_policy_widths(states, env, source=f"weights v{msg.version}")   # and each takes its env's width
         except Exception as e:  # noqa: BLE001 - whatever the policy refuses, this actor goes on
             self._drop_weights("install", f"{type(e).__name__}: {str(e)[:200]}")
             return False

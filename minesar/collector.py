@@ -34,6 +34,16 @@ class _Buffer:
         return len(self.obs)
 
 
+def check_policy_widths(states: Mapping[str, Mapping[str, Any]], env: EnvConfig, source: str = "weights") -> None:
+    """Each policy must take the observation ``env`` gives its agent (one frame, or the UAV's
+    stacked frames): a ValueError names the first that does not."""
+    dims = env.obs_dims()
+    for agent, st in states.items():
+        if int(st["obs_dim"]) != dims[agent]:
+            raise ValueError(f"{source}[{agent}]: obs_dim {st['obs_dim']}, this env observes {dims[agent]} "
+                             f"({env.describe()})")
+
+
 class Collector:
     def __init__(self, env: EnvConfig | str = "original", num_envs: int = 8, stage: int = 1, seed: int = 0,
                  deterministic: bool = False) -> None:
@@ -63,10 +73,8 @@ class Collector:
     # ------------------------------------------------------------------ weights
     def set_weights(self, states: Mapping[str, Mapping[str, Any]], version: int, stage: int) -> None:
         """Install the learner's policies (``{agent: policy_state}``) and follow its stage."""
+        check_policy_widths(states, self.env_config)
         for agent, st in states.items():
-            if int(st["obs_dim"]) != self.obs_dims[agent]:
-                raise ValueError(f"weights[{agent}]: obs_dim {st['obs_dim']}, this env observes {self.obs_dims[agent]} "
-                                 f"({self.env_config.describe()})")
             if agent in self.policies:
                 self.policies[agent].load_state(st)
             else:
