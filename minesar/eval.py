@@ -109,8 +109,9 @@ def run_episodes(policies: dict[str, Policy], env: EnvConfig, stage: int, seeds:
     with one batched forward pass per agent and step. One dict per episode (`summarize`)."""
     dims = env.obs_dims()
     for agent, pol in policies.items():
-        if pol.model.obs_dim != dims[agent]:
-            raise ValueError(f"{agent} policy takes {pol.model.obs_dim} observation values, the env "
+        width = getattr(getattr(pol, "model", None), "obs_dim", None)   # None: a baseline's act function
+        if width is not None and width != dims[agent]:
+            raise ValueError(f"{agent} policy takes {width} observation values, the env "
                              f"({env.describe()}) gives {dims[agent]}: evaluate in the env the run recorded")
     base = env.load_layout()
     envs = [env.make_env(stage=stage, layout=base) for _ in range(min(lockstep, len(seeds)))]

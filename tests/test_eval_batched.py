@@ -69,3 +69,15 @@ def test_a_baselines_act_function_goes_through_the_same_loop(tmp_path):
     s = summarize(wrapped)
     got = sb3_evaluate(lambda o: policies["uav"].act(o, deterministic=True), "original", 5, 3, batch=2)
     assert got["arrival"] == s["uav_arrival_rate"] and got["episodes"] == 5
+
+
+def test_a_policy_is_refused_by_an_env_that_observes_another_width():
+    """A one-frame policy in an env that stacks the UAV's frames would read the wrong values:
+    refused before any episode, naming both widths."""
+    from pathlib import Path
+
+    import pytest
+    policies, _ = load_agents(Path(__file__).resolve().parents[1] / "models" / "mine-v1")
+    env = EnvConfig.from_dict({"layout": "original", "uav_history_steps": [0, 5]})
+    with pytest.raises(ValueError, match="takes 34 observation values, the env .* gives 68"):
+        run_episodes(policies, env, 2, [0])
