@@ -108,7 +108,8 @@ VARIANTS: tuple[Variant, ...] = (
     # looked down a branch, and deep victims (deep-victim, above) make it look and come back. The
     # most-missed complex failure (the UAV short: it takes one branch whatever the draw) is what
     # both act on. Seed order fixed before any seed ran: deep-victim's misses (1, 5, 6) first, then
-    # the recipe's (9, 4, 3), then the rest
+    # the recipe's (9, 4, 3), then the rest. Stopped after three seeds (session 15): 1 met (88.7 %),
+    # 5 missed complex by 2.8 points, 6 was never promoted (docs/learning.md "Observation history")
     Variant("history-deep", "recipe + deep victims + the UAV's frames of 1, 2 and 4 s ago",
             {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40]},
             (1, 5, 6, 9, 4, 3, 0, 2, 7, 8)),
