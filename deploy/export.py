@@ -27,6 +27,7 @@ import numpy as np
 from deploy.manifest import (AUTOPILOT_COMPONENT, SCHEMA, SCHEMA_VERSION, UAV_SYSTEM_ID, UGV_SYSTEM_ID,
                              ManifestError, action_mapping, history_steps, load_manifest, observation_fields,
                              sha256_file)
+from minesar.sim.history import ONE_FRAME
 
 UAV_TOLERANCE = 1e-5
 OPSET = 18
@@ -77,7 +78,7 @@ def export_onnx(policy: Any, path: Path) -> None:
 
 
 def record_observations(policies: dict[str, Any], layout: str, n: int = PARITY_OBSERVATIONS, seed: int = 12345,
-                        envs: int = 16, uav_history_steps: tuple[int, ...] = (0,)) -> dict[str, np.ndarray]:
+                        envs: int = 16, uav_history_steps: tuple[int, ...] = ONE_FRAME) -> dict[str, np.ndarray]:
     """``n`` observations per agent from stage-2 episodes driven by the policies' stochastic
     actions (wider coverage than the deterministic path, still on the policies' distribution).
     Repeatable for one ``seed``: each policy's sampler is seeded (single observations take the
@@ -165,7 +166,7 @@ def _version(dist: str) -> str | None:
 
 
 def build_manifest(policies: dict[str, Any], layout: str, source: Path, parity: dict[str, Any],
-                   directory: Path, uav_history_steps: tuple[int, ...] = (0,)) -> dict[str, Any]:
+                   directory: Path, uav_history_steps: tuple[int, ...] = ONE_FRAME) -> dict[str, Any]:
     from minesar.mavlink.observation import SensorGeometry
     from minesar.sim import make_env
     env = make_env(layout)
@@ -186,7 +187,7 @@ def build_manifest(policies: dict[str, Any], layout: str, source: Path, parity: 
             "action": action_mapping(agent, env.command_scales, env.ugv_params.turn_rate, env.ugv_params.speed_scale),
             "policy_version": pol.policy_version, "stage": pol.stage,
         }
-    if tuple(uav_history_steps) != (0,):   # the frames the UAV model takes, stacked newest first
+    if tuple(uav_history_steps) != ONE_FRAME:   # the frames the UAV model takes, stacked newest first
         agents["uav"]["history_steps"] = list(uav_history_steps)
     return {
         "schema": SCHEMA, "schema_version": SCHEMA_VERSION,
@@ -217,7 +218,7 @@ def _history_of(source: Path) -> tuple[int, ...]:
     """The UAV's frame ages the source run observed (its recorded env); (0,) when it records none."""
     from minesar.eval import recorded_env
     env = recorded_env(source)
-    return tuple(env.uav_history_steps) if env is not None else (0,)
+    return tuple(env.uav_history_steps) if env is not None else ONE_FRAME
 
 
 def export(source: str | Path, out: str | Path, layout: str | None = None,

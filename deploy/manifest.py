@@ -164,11 +164,11 @@ def load_manifest(directory: str | Path, check_hashes: bool = True) -> dict[str,
                 check_history_steps(spec["history_steps"], f"{agent}.history_steps")
             except HistoryError as e:
                 raise ManifestError(f"{path}: {e}") from None
+        model = spec.get("model", {})
         width = OBS_DIM[agent] * len(history_steps(m, agent))
-        shape = spec.get("model", {}).get("input", {}).get("shape")
+        shape = model.get("input", {}).get("shape")
         if shape is not None and list(shape)[-1:] != [width]:
             raise ManifestError(f"{path}: {agent} model input {shape}, its observation is {width} wide")
-        model = spec.get("model", {})
         f = d / str(model.get("file", ""))
         if not f.is_file():
             raise ManifestError(f"{path}: {agent} model file {model.get('file')!r} not found")

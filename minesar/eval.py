@@ -332,7 +332,6 @@ def main(argv: list[str] | None = None) -> int:
         if env is None:
             env = legacy_env(args.layout or "original", args.randomize_layout, args.randomize_vehicle,
                              randomize_mine=args.randomize_mine)
-
         res = evaluate(args.checkpoint, episodes=args.episodes, workers=args.workers, seed=args.seed,
                        stage=args.stage, env=env)
         res["vehicle_scale"] = args.randomize_vehicle
