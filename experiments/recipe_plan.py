@@ -113,6 +113,14 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("history-deep", "recipe + deep victims + the UAV's frames of 1, 2 and 4 s ago",
             {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40]},
             (1, 5, 6, 9, 4, 3, 0, 2, 7, 8)),
+    # history-deep with the UAV's curiosity of live-icm (session 16). Each half fixed what the other
+    # missed: live-icm got stage 1 through on all five of its seeds (the recipe's never-promoted seed 9
+    # included) and lost complex at the fork; history-deep lifted deep-victim's complex misses (seeds
+    # 1 and 5: 42.6 % and 50.0 % to 88.7 % and 82.2 %) and lost seed 6 in stage 1's one-branch mode.
+    # Seed order fixed before any seed ran: history-deep's misses (6, 5), the recipe's (9, 4, 3), the rest
+    Variant("history-deep-icm", "recipe + deep victims + the UAV's frames of 1, 2 and 4 s ago + the UAV's curiosity made to work",
+            {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40], **LIVE_UAV_ICM},
+            (6, 5, 9, 4, 3, 1, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
