@@ -35,13 +35,8 @@ class _Buffer:
 
 
 def check_policy_widths(states: Mapping[str, Mapping[str, Any]], env: EnvConfig, source: str = "weights") -> None:
-    """Each policy must take the observation ``env`` gives its agent (one frame, or the UAV's
-    stacked frames): a ValueError names the first that does not."""
-    dims = env.obs_dims()
-    for agent, st in states.items():
-        if int(st["obs_dim"]) != dims[agent]:
-            raise ValueError(f"{source}[{agent}]: obs_dim {st['obs_dim']}, this env observes {dims[agent]} "
-                             f"({env.describe()})")
+    """Each policy state must take the observation ``env`` gives its agent (`EnvConfig.check_obs_widths`)."""
+    env.check_obs_widths({agent: int(st["obs_dim"]) for agent, st in states.items()}, source)
 
 
 class Collector:

@@ -107,12 +107,9 @@ def run_episodes(policies: dict[str, Policy], env: EnvConfig, stage: int, seeds:
     """The evaluation loop every path uses (this CLI, the learner's periodic evaluation, the
     baselines): deterministic episodes of ``env``, one per seed, ``lockstep`` envs at a time
     with one batched forward pass per agent and step. One dict per episode (`summarize`)."""
-    dims = env.obs_dims()
-    for agent, pol in policies.items():
-        width = getattr(getattr(pol, "model", None), "obs_dim", None)   # None: a baseline's act function
-        if width is not None and width != dims[agent]:
-            raise ValueError(f"{agent} policy takes {width} observation values, the env "
-                             f"({env.describe()}) gives {dims[agent]}: evaluate in the env the run recorded")
+    # a baseline's act function has no model and no width to check
+    env.check_obs_widths({a: getattr(getattr(p, "model", None), "obs_dim", None) for a, p in policies.items()},
+                         hint="evaluate in the env the run recorded")
     base = env.load_layout()
     envs = [env.make_env(stage=stage, layout=base) for _ in range(min(lockstep, len(seeds)))]
     queue = list(seeds)

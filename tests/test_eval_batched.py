@@ -79,5 +79,5 @@ def test_a_policy_is_refused_by_an_env_that_observes_another_width():
     import pytest
     policies, _ = load_agents(Path(__file__).resolve().parents[1] / "models" / "mine-v1")
     env = EnvConfig.from_dict({"layout": "original", "uav_history_steps": [0, 5]})
-    with pytest.raises(ValueError, match="takes 34 observation values, the env .* gives 68"):
+    with pytest.raises(ValueError, match=r"policy\[uav\]: takes 34 observation values, this env .* observes 68: evaluate in the env"):
         run_episodes(policies, env, 2, [0])

@@ -177,6 +177,18 @@ class EnvConfig:
         return {a: stacked_obs_dim(a, tuple(self.uav_history_steps) if a in HISTORY_AGENTS else ONE_FRAME)
                 for a in AGENTS}
 
+    def check_obs_widths(self, widths: Mapping[str, int | None], source: str = "policy", hint: str = "") -> None:
+        """Each agent's policy must take the observation this env gives it (one frame, or the UAV's
+        stacked frames), or it would read the wrong values: a ValueError names the first that does
+        not, with both widths, then ``hint``. ``widths``: agent -> observation width (None: unknown,
+        not checked).
+        The one check of a policy against an env: actors on weights, the evaluation on policies."""
+        dims = self.obs_dims()
+        for agent, width in widths.items():
+            if width is not None and int(width) != dims[agent]:
+                raise ValueError(f"{source}[{agent}]: takes {int(width)} observation values, this env "
+                                 f"({self.describe()}) observes {dims[agent]}" + (f": {hint}" if hint else ""))
+
     def make_env(self, stage: int = 2, seed: int | None = None, layout: Any = None, **overrides: Any):
         """A `MineEnv` of this env (``layout``: an already loaded base Layout, to load it once)."""
         from minesar.sim.env import make_env

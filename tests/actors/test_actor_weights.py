@@ -203,5 +203,5 @@ def test_a_stacked_run_s_weights_install_into_a_collector_of_its_env():
     segs, _ = col.collect(8)
     assert {s.obs.shape[1] for s in segs if s.agent == "uav"} == {68}
     one_frame = Collector(jitter_env(), num_envs=1, stage=1, seed=4)
-    with pytest.raises(ValueError, match="obs_dim 68, this env observes 34"):
+    with pytest.raises(ValueError, match="takes 68 observation values, this env .* observes 34"):
         one_frame.set_weights(states, 1, 1)

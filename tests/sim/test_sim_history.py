@@ -71,6 +71,17 @@ def test_the_history_travels_with_the_run_and_one_frame_records_stay_as_they_wer
     assert env.make_env(stage=1, seed=0).reset(seed=0)[0]["uav"].shape == (3 * OBS_DIM["uav"],)
 
 
+def test_a_policy_of_another_width_is_refused_naming_agent_widths_and_env():
+    env = EnvConfig.from_dict({"layout": "original", "uav_history_steps": [0, 10]})
+    env.check_obs_widths({"uav": 2 * OBS_DIM["uav"], "ugv": OBS_DIM["ugv"]})     # what it observes: fine
+    env.check_obs_widths({"uav": None})                                          # unknown width: not checked
+    with pytest.raises(ValueError, match=rf"weights v3\[uav\]: takes {OBS_DIM['uav']} observation values, "
+                                         rf"this env \(.*\[0, 10\].*\) observes {2 * OBS_DIM['uav']}: retrain"):
+        env.check_obs_widths({"ugv": OBS_DIM["ugv"], "uav": OBS_DIM["uav"]}, "weights v3", hint="retrain")
+    with pytest.raises(ValueError, match=r"\[ugv\]: takes 68"):
+        env.check_obs_widths({"ugv": 68})
+
+
 def test_widths_only_the_uav_stacks_and_only_so_far():
     assert check_history_steps([0, 10]) == (0, 10)
     assert stacked_obs_dim("uav", (0, 10)) == 2 * OBS_DIM["uav"]
