@@ -1,4 +1,5 @@
-"""End-to-end stage-1 env steps/s (updates included) of this tree against a baseline revision, interleaved.
+"""End-to-end stage-1 env steps/s (updates included) of this tree against a baseline revision, or
+of one config against the same config with some keys set (``--set``), interleaved.
 
 The baseline is exported with ``git archive REV`` into a temporary folder (the shared
 working tree is not touched) and both trees run the same command alternately, ``--rounds``
@@ -15,6 +16,13 @@ the most an idle machine could reach. Printed: each run, the medians, the ratios
 
     .venv/bin/python -m experiments.bench_e2e [--baseline aca256a] [--seconds 40] [--rounds 2]
         [--envs 16] [--workers 1,2] [--out docs/results/bench/bench_e2e.txt]
+
+With ``--set KEY=VALUE`` (dotted config key, YAML value; repeatable) the two arms are this tree
+on ``--config`` and this tree on ``--config`` with those keys set, and no baseline is exported.
+What observation history costs:
+
+    .venv/bin/python -m experiments.bench_e2e --config learner/configs/recipe.yaml \
+        --set 'env.uav_history_steps=[0, 10, 20, 40]' --workers 1 --out docs/results/bench/bench_history.txt
 """
 from __future__ import annotations
 
@@ -27,7 +35,11 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
+import yaml
+
+from experiments.recipe_plan import apply_overrides
 from minesar.metrics import read_rows
 
 
@@ -48,10 +60,21 @@ def export(rev: str, dest: Path) -> None:
     tar.unlink()
 
 
-def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict[str, float]:
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (dotted key, YAML value) as overrides; a malformed one is refused."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SystemExit(f"--set {item!r}: want KEY=VALUE (a dotted config key, a YAML value)")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float, config: Path) -> dict[str, float]:
     run_dir = runs / f"r{time.monotonic_ns()}"
     cmd = [PY, "-m", "learner", "--local", "--envs", str(envs), "--workers", str(workers), "--stage1-only",
-           "--config", str(tree / "configs" / "paper.yaml"), "--run-id", run_dir.name, "--runs-dir", str(runs),
+           "--config", str(config), "--run-id", run_dir.name, "--runs-dir", str(runs),
            "--quiet", "--max-minutes", str(seconds / 60)]
     if (tree / "learner" / "tensorboard.py").exists():
         cmd.append("--no-tensorboard")
@@ -99,25 +122,37 @@ def run(tree: Path, runs: Path, envs: int, workers: int, seconds: float) -> dict
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", default="aca256a", help="git revision to compare against (default: %(default)s)")
+    ap.add_argument("--config", default="configs/paper.yaml", help="the trainer config, relative to each tree (default: %(default)s)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="compare --config with these keys set against --config as it is, in this tree (repeatable)")
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--envs", type=int, default=16)
     ap.add_argument("--workers", default="1,2", help="comma list of worker counts (default: %(default)s)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    lines = [f"bench_e2e: this tree vs {args.baseline}, stage 1, {args.envs} envs, {args.seconds:.0f} s per run, "
+    sets = parse_sets(args.sets)
+    if not (ROOT / args.config).is_file():
+        raise SystemExit(f"--config {args.config}: no such file in {ROOT}")
+    against = f"{args.config} with {', '.join(args.sets)}" if sets else args.baseline
+    lines = [f"bench_e2e: this tree vs {against}, stage 1, {args.envs} envs, {args.seconds:.0f} s per run, "
              f"{args.rounds} interleaved rounds, {os.cpu_count()} cpus, load avg at start {_load()}"]
     print(lines[0], flush=True)
     with tempfile.TemporaryDirectory(prefix="bench_e2e_") as d:
         tmp = Path(d)
-        base = tmp / "base"
-        export(args.baseline, base)
-        trees = {"baseline": base, "this": ROOT}
+        if sets:   # one tree, two configs: "baseline" is --config as it is, "this" the config with the keys set
+            changed = tmp / "set.yaml"
+            changed.write_text(yaml.safe_dump(apply_overrides(yaml.safe_load((ROOT / args.config).read_text()), sets)))
+            arms = {"baseline": (ROOT, ROOT / args.config), "this": (ROOT, changed)}
+        else:
+            base = tmp / "base"
+            export(args.baseline, base)
+            arms = {"baseline": (base, base / args.config), "this": (ROOT, ROOT / args.config)}
         for w in [int(x) for x in args.workers.split(",")]:
-            got: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
+            got: dict[str, list[dict[str, float]]] = {k: [] for k in arms}
             for r in range(args.rounds):
-                for k in (list(trees) if r % 2 == 0 else list(trees)[::-1]):
-                    res = run(trees[k], tmp / "runs", args.envs, w, args.seconds)
+                for k in (list(arms) if r % 2 == 0 else list(arms)[::-1]):
+                    res = run(arms[k][0], tmp / "runs", args.envs, w, args.seconds, config=arms[k][1])
                     got[k].append(res)
                     print(f"  workers {w} round {r} {k:<8}: {res['rate']:7.0f} env steps/s, mean update "
                           f"{res['update_s']:.2f} s, {res['cpu_us']:.0f} CPU us per env step (load {_load()})",
