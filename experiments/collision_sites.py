@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from minesar.eval import load_agents, run_policy_episode
+from minesar.eval import load_agents, observed_as_trained, run_policy_episode
 from minesar.sim.env_config import EnvConfig
 
 
@@ -43,7 +43,8 @@ def site(env: Any, agent: str, near_m: float) -> dict[str, Any]:
 
 def run(model: str, layout: str, episodes: int, near_m: float) -> dict[str, Any]:
     policies, stage = load_agents(model)
-    env = EnvConfig(layout=layout).make_env(stage=stage)
+    # the layout's world, observed as the policy's run observed it (its UAV frames)
+    env = observed_as_trained(EnvConfig(layout=layout), model).make_env(stage=stage)
     rows = []
     for seed in range(episodes):
         r = run_policy_episode(env, policies, seed)

@@ -27,11 +27,16 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_episode(policies: dict, stage: int, layout: str, seed: int, branch: int) -> dict[str, Any]:
-    """One deterministic episode; returns the env's trajectories, its layout/obstacles and the outcome."""
-    from minesar.eval import run_policy_episode
-    from minesar.sim import make_env
-    env = make_env(layout, stage=stage)
+def run_episode(policies: dict, stage: int, layout: str, seed: int, branch: int,
+                checkpoint: str | Path | None = None) -> dict[str, Any]:
+    """One deterministic episode; returns the env's trajectories, its layout/obstacles and the
+    outcome. ``checkpoint``: the policies' source, whose run says what its UAV observes (frames)."""
+    from minesar.eval import observed_as_trained, run_policy_episode
+    from minesar.sim.env_config import EnvConfig
+    env_cfg = EnvConfig(layout=layout)
+    if checkpoint is not None:
+        env_cfg = observed_as_trained(env_cfg, checkpoint)
+    env = env_cfg.make_env(stage=stage)
     res = run_policy_episode(env, policies, seed=seed, options={"victim_branch": branch})
     return {"trajectory": {a: list(t) for a, t in env.trajectory.items() if t}, "layout": env.layout,
             "obstacles": env.world.obstacles, "branch": env.victim_branch, "success": res["success"],
@@ -137,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.gif_every < 1:
         print("error: --gif-every must be >= 1", file=sys.stderr)
         return 2
-    episodes = [run_episode(policies, stage, lay, args.seed, b) for lay in layouts for b in (0, 1)]
+    episodes = [run_episode(policies, stage, lay, args.seed, b, args.checkpoint) for lay in layouts for b in (0, 1)]
     for ep in episodes:
         print(_title(ep))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
