@@ -117,10 +117,23 @@ VARIANTS: tuple[Variant, ...] = (
     # missed: live-icm got stage 1 through on all five of its seeds (the recipe's never-promoted seed 9
     # included) and lost complex at the fork; history-deep lifted deep-victim's complex misses (seeds
     # 1 and 5: 42.6 % and 50.0 % to 88.7 % and 82.2 %) and lost seed 6 in stage 1's one-branch mode.
-    # Seed order fixed before any seed ran: history-deep's misses (6, 5), the recipe's (9, 4, 3), the rest
+    # Seed order fixed before any seed ran: history-deep's misses (6, 5), the recipe's (9, 4, 3), the rest.
+    # Stopped after four seeds (session 16): 6 and 9 met, 5 the UGV short, 4 never promoted
     Variant("history-deep-icm", "recipe + deep victims + the UAV's frames of 1, 2 and 4 s ago + the UAV's curiosity made to work",
             {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40], **LIVE_UAV_ICM},
             (6, 5, 9, 4, 3, 1, 0, 2, 7, 8)),
+    # history-deep-icm's stage 1 without deep victims (a curriculum, session 16): the protocol's
+    # victims until promotion, deep ones after it (env.stage2_ranges), with history and the UAV's
+    # working curiosity all run long. history-deep-icm solved complex's fork on every seed it
+    # promoted (the UAV at the victim in 98.8-100 % of complex episodes) and lost seed 4 in stage 1.
+    # Of the runs with deep victims, the two stuck in stage 1 both had stacked frames (2 of 7, against
+    # 0 of 8 with one frame), and live-icm alone got all five through. Seed order fixed before
+    # any seed ran: the stage-1 misses (4 of history-deep-icm, 6 of history-deep, 9 of the recipe),
+    # then history-deep-icm's UGV miss (5), then the rest
+    Variant("curriculum-history-icm",
+            "recipe + the UAV's frames of 1, 2 and 4 s ago + its curiosity made to work + deep victims from stage 2",
+            {"env.stage2_ranges": {"victim_distance_jitter": 5.5}, "env.uav_history_steps": [0, 10, 20, 40],
+             **LIVE_UAV_ICM}, (4, 6, 9, 5, 3, 1, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

@@ -51,7 +51,7 @@ class Collector:
         self.stage = stage
         self.deterministic = deterministic
         self.seed = seed
-        base = self.env_config.load_layout()  # once, not per env
+        self._base = base = self.env_config.load_layout()  # once, not per env
         self.envs = [self.env_config.make_env(stage=stage, seed=seed + i, layout=base) for i in range(num_envs)]
         self.policies: dict[str, Policy] = {}
         self.policy_version = -1
@@ -81,9 +81,15 @@ class Collector:
             self._switch_stage(stage)
 
     def _switch_stage(self, stage: int) -> None:
-        """Episodes in flight belong to the old stage: cut them and start afresh."""
+        """Episodes in flight belong to the old stage: cut them and start afresh. Where the env's
+        ranges change with the stage (``EnvConfig.stage2_ranges``, a curriculum) the envs are
+        built anew with the new stage's ranges, seeded apart from every earlier stage's envs."""
+        rebuild = self.env_config.ranges_for(stage) != self.env_config.ranges_for(self.stage)
         self.stage = stage
         for i, env in enumerate(self.envs):
+            if rebuild:
+                self.envs[i] = env = self.env_config.make_env(stage=stage, seed=self.seed + stage * len(self.envs) + i,
+                                                              layout=self._base)
             env.stage = stage
             o, _ = env.reset()
             self.obs[i] = o

@@ -22,7 +22,8 @@ from typing import Any, Mapping
 #   layout:    a random width, fork angle, target angle and obstacles (random_layout)
 #   mine:      every geometric field a mine varies, and the start poses (random_mine)
 RANDOMIZATIONS: tuple[str, ...] = ("none", "obstacles", "layout", "mine")
-_KEYS = ("layout", "randomize", "ranges", "randomize_vehicle", "vehicle_ranges", "uav_history_steps", "layout_spec")
+_KEYS = ("layout", "randomize", "ranges", "stage2_ranges", "randomize_vehicle", "vehicle_ranges", "uav_history_steps",
+         "layout_spec")
 
 
 class EnvConfigError(ValueError):
@@ -56,6 +57,9 @@ class EnvConfig:
     layout: str = "original"              # a builtin name or a layout YAML path
     randomize: str = "none"               # one of RANDOMIZATIONS
     ranges: dict[str, Any] = field(default_factory=dict)   # overrides of that generator's ranges
+    # a curriculum: these ranges replace those keys of ``ranges`` from stage 2 on (once the UAV has
+    # passed Algorithm 1's gate), e.g. victims deeper in their branch only after stage 1 is learned
+    stage2_ranges: dict[str, Any] = field(default_factory=dict)
     randomize_vehicle: bool = False       # every episode draws a vehicle (minesar.sim.vehicle_noise)
     vehicle_ranges: dict[str, Any] = field(default_factory=dict)  # overrides of VehicleRandomization
     # the UAV's observation: the frames at these ages (control steps), stacked newest first; [0] is
@@ -67,7 +71,7 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         # one form for the mappings (lists, not tuples), so a config equals itself after YAML or the wire
-        for name in ("ranges", "vehicle_ranges", "layout_spec"):
+        for name in ("ranges", "stage2_ranges", "vehicle_ranges", "layout_spec"):
             v = getattr(self, name)
             if isinstance(v, Mapping):
                 object.__setattr__(self, name, _plain(v))
@@ -98,17 +102,18 @@ class EnvConfig:
             raise EnvConfigError(f"{where}.randomize: {self.randomize!r} not allowed, allowed: {list(RANDOMIZATIONS)}")
         if not isinstance(self.randomize_vehicle, bool):
             raise EnvConfigError(f"{where}.randomize_vehicle: {self.randomize_vehicle!r} is not true/false")
-        for name in ("ranges", "vehicle_ranges"):
+        for name in ("ranges", "stage2_ranges", "vehicle_ranges"):
             if not isinstance(getattr(self, name), Mapping):
                 raise EnvConfigError(f"{where}.{name}: expected a mapping, got {type(getattr(self, name)).__name__}")
-        if self.ranges and self.randomize == "none":
-            raise EnvConfigError(f"{where}.ranges: given, but {where}.randomize is 'none'")
         known = _generator_ranges(self.randomize)
-        for k, v in self.ranges.items():
-            if k not in known:
-                raise EnvConfigError(f"{where}.ranges.{k}: unknown for randomize={self.randomize}, "
-                                     f"allowed: {sorted(known)}")
-            _check_numbers(v, f"{where}.ranges.{k}")
+        for name in ("ranges", "stage2_ranges"):
+            if getattr(self, name) and self.randomize == "none":
+                raise EnvConfigError(f"{where}.{name}: given, but {where}.randomize is 'none'")
+            for k, v in getattr(self, name).items():
+                if k not in known:
+                    raise EnvConfigError(f"{where}.{name}.{k}: unknown for randomize={self.randomize}, "
+                                         f"allowed: {sorted(known)}")
+                _check_numbers(v, f"{where}.{name}.{k}")
         from minesar.sim.history import HistoryError, check_history_steps
         try:
             check_history_steps(self.uav_history_steps, f"{where}.uav_history_steps")
@@ -126,16 +131,22 @@ class EnvConfig:
         except LayoutError as e:
             raise EnvConfigError(f"{where}.layout: {e}") from None
         if self.randomize != "none":
-            try:
-                self._draw(0, base)
-            except (ValueError, TypeError, LayoutError) as e:
-                raise EnvConfigError(f"{where}.ranges: randomize={self.randomize} refuses them: {e}") from None
+            for stage, name in ((1, "ranges"), (2, "stage2_ranges")):
+                try:
+                    self._draw(0, base, stage)
+                except (ValueError, TypeError, LayoutError) as e:
+                    raise EnvConfigError(f"{where}.{name}: randomize={self.randomize} refuses them: {e}") from None
         return self
 
-    def _draw(self, seed: int, base: Any) -> Any:
+    def ranges_for(self, stage: int) -> dict[str, Any]:
+        """The range overrides episodes of ``stage`` draw with: ``ranges``, and from stage 2 on
+        ``stage2_ranges`` over them."""
+        return {**self.ranges, **self.stage2_ranges} if stage >= 2 else dict(self.ranges)
+
+    def _draw(self, seed: int, base: Any, stage: int = 1) -> Any:
         from minesar.sim import layout as L
         fn = {"obstacles": L.jitter_layout, "layout": L.random_layout, "mine": L.random_mine}[self.randomize]
-        return fn(seed, base, **{k: L.as_tuples(v) for k, v in self.ranges.items()})
+        return fn(seed, base, **{k: L.as_tuples(v) for k, v in self.ranges_for(stage).items()})
 
     def replace(self, **changes: Any) -> "EnvConfig":
         """A copy with ``changes``, validated (the layout spec is dropped if the layout changes)."""
@@ -159,9 +170,10 @@ class EnvConfig:
         return VehicleRandomization.from_dict(dict(self.vehicle_ranges)) if self.vehicle_ranges \
             else VehicleRandomization()
 
-    def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of `minesar.sim.make_env` for this env."""
-        rnd: Any = dict(self.ranges) if self.ranges else True
+    def env_kwargs(self, stage: int = 1) -> dict[str, Any]:
+        """Keyword arguments of `minesar.sim.make_env` for this env's episodes of ``stage``."""
+        ranges = self.ranges_for(stage)
+        rnd: Any = ranges if ranges else True
         vehicle = self.vehicle()
         return {"randomize_layout": rnd if self.randomize == "layout" else False,
                 "randomize_obstacles": rnd if self.randomize == "obstacles" else False,
@@ -193,7 +205,7 @@ class EnvConfig:
         """A `MineEnv` of this env (``layout``: an already loaded base Layout, to load it once)."""
         from minesar.sim.env import make_env
         return make_env(layout if layout is not None else self.load_layout(), stage=stage, seed=seed,
-                        **{**self.env_kwargs(), **overrides})
+                        **{**self.env_kwargs(stage), **overrides})
 
     # ------------------------------------------------------------------ records and wire
     def to_dict(self) -> dict[str, Any]:
@@ -201,6 +213,8 @@ class EnvConfig:
         too when it is inline rather than a name or file)."""
         d = {"layout": self.layout, "randomize": self.randomize, "ranges": _plain(self.ranges),
              "randomize_vehicle": self.randomize_vehicle, "vehicle_ranges": _plain(self.vehicle_ranges)}
+        if self.stage2_ranges:                    # as do runs without a curriculum
+            d["stage2_ranges"] = _plain(self.stage2_ranges)
         if list(self.uav_history_steps) != [0]:   # one-frame runs keep their records as they were
             d["uav_history_steps"] = list(self.uav_history_steps)
         if self.layout_spec is not None:
@@ -243,6 +257,8 @@ class EnvConfig:
         """One line for logs and progress: ``original, obstacles randomised, vehicle nominal``."""
         rnd = "fixed" if self.randomize == "none" else f"{self.randomize} randomised" + (
             f" ({', '.join(sorted(self.ranges))} widened)" if self.ranges else "")
+        if self.stage2_ranges:
+            rnd += f", from stage 2 {', '.join(f'{k}={_plain(v)}' for k, v in sorted(self.stage2_ranges.items()))}"
         hist = "" if list(self.uav_history_steps) == [0] else \
             f", UAV frames {list(self.uav_history_steps)} steps old"
         return f"{self.layout}, {rnd}, vehicle {'randomised' if self.randomize_vehicle else 'nominal'}{hist}"

@@ -23,6 +23,10 @@ from minesar.sim.layout import load_layout
     ({"randomize": "obstacles", "ranges": {"pillars": [6, 2]}}, "env.ranges"),
     ({"randomize": "obstacles", "ranges": {"pillars": ["a", 2]}}, "env.ranges.pillars[0]"),
     ({"randomize": "mine", "ranges": {"width": [9.0, float("nan")]}}, "not a finite number"),
+    ({"stage2_ranges": {"victim_distance_jitter": 5.5}}, "env.stage2_ranges: given, but env.randomize is 'none'"),
+    ({"randomize": "obstacles", "stage2_ranges": {"width": [3, 4]}}, "env.stage2_ranges.width: unknown"),
+    ({"randomize": "obstacles", "stage2_ranges": {"pillars": [6, 2]}}, "env.stage2_ranges: randomize=obstacles refuses"),
+    ({"randomize": "obstacles", "stage2_ranges": [1]}, "env.stage2_ranges: expected a mapping"),
     ({"randomize_vehicle": "yes"}, "env.randomize_vehicle"),
     ({"vehicle_ranges": {"mass_jitter": 0.1}}, "env.vehicle_ranges: given, but"),
     ({"randomize_vehicle": True, "vehicle_ranges": {"mass_jitter": 1.5}}, "env.vehicle_ranges"),
@@ -40,6 +44,34 @@ def test_the_ranges_reach_the_generator_every_episode():
         kinds = [o.kind for o in e.layout.obstacles]
         assert kinds.count("rock") == 0 and 5 <= kinds.count("pillar") <= 7  # 7 asked; the gap rule may drop some
     assert EnvConfig.from_dict({"randomize": "obstacles"}).make_env(stage=1).randomize_obstacles is True
+
+
+def test_a_curriculum_draws_stage_2_episodes_from_its_own_ranges_and_travels_with_the_run():
+    """``stage2_ranges`` replace those keys of ``ranges`` from stage 2 on: stage-1 victims stay at
+    the layout's distance, stage-2 ones spread over the wider range; both records keep it."""
+    from minesar.collector import Collector
+    env = EnvConfig.from_dict({"randomize": "obstacles", "ranges": {"victim_distance_jitter": 0.0, "rocks": [4, 8]},
+                               "stage2_ranges": {"victim_distance_jitter": 5.5}})
+    assert env.ranges_for(1) == {"victim_distance_jitter": 0.0, "rocks": [4, 8]}
+    assert env.ranges_for(2) == {"victim_distance_jitter": 5.5, "rocks": [4, 8]}
+    assert "from stage 2 victim_distance_jitter=5.5" in env.describe()
+    assert EnvConfig.from_wire(env.to_wire()) == EnvConfig.from_wire(env.to_wire()) and \
+        EnvConfig.from_wire(env.to_wire()).stage2_ranges == {"victim_distance_jitter": 5.5}
+    assert "stage2_ranges" not in EnvConfig.from_dict({"randomize": "obstacles"}).to_dict()  # old records unchanged
+    base = load_layout("original").victim_distance
+
+    def depths(e) -> set[float]:
+        out = set()
+        for seed in range(8):
+            e.reset(seed=seed)
+            out.add(round(e.layout.victim_distance, 3))
+        return out
+    assert depths(env.make_env(stage=1)) == {round(base, 3)}
+    assert len(depths(env.make_env(stage=2))) == 8
+    col = Collector(env, num_envs=2, stage=1, seed=3)        # an actor's envs follow the learner's stage
+    assert {round(e.layout.victim_distance, 3) for e in col.envs} == {round(base, 3)}
+    col._switch_stage(2)
+    assert len({round(e.layout.victim_distance, 3) for e in col.envs}) == 2 and all(e.stage == 2 for e in col.envs)
 
 
 def test_config_yaml_records_the_env_and_reads_back_equal(tmp_path):
