@@ -131,7 +131,10 @@ class EnvConfig:
         except LayoutError as e:
             raise EnvConfigError(f"{where}.layout: {e}") from None
         if self.randomize != "none":
-            for stage, name in ((1, "ranges"), (2, "stage2_ranges")):
+            # stage 2 draws differently only with a curriculum: one draw otherwise (this runs on
+            # every weights message an actor receives)
+            draws = [(1, "ranges")] + ([(2, "stage2_ranges")] if self.stage2_ranges else [])
+            for stage, name in draws:
                 try:
                     self._draw(0, base, stage)
                 except (ValueError, TypeError, LayoutError) as e:

@@ -55,8 +55,8 @@ def test_a_curriculum_draws_stage_2_episodes_from_its_own_ranges_and_travels_wit
     assert env.ranges_for(1) == {"victim_distance_jitter": 0.0, "rocks": [4, 8]}
     assert env.ranges_for(2) == {"victim_distance_jitter": 5.5, "rocks": [4, 8]}
     assert "from stage 2 victim_distance_jitter=5.5" in env.describe()
-    assert EnvConfig.from_wire(env.to_wire()) == EnvConfig.from_wire(env.to_wire()) and \
-        EnvConfig.from_wire(env.to_wire()).stage2_ranges == {"victim_distance_jitter": 5.5}
+    assert EnvConfig.from_dict(env.to_dict()) == env                               # config.yaml, checkpoints
+    assert EnvConfig.from_wire(env.to_wire()).stage2_ranges == {"victim_distance_jitter": 5.5}   # to an actor
     assert "stage2_ranges" not in EnvConfig.from_dict({"randomize": "obstacles"}).to_dict()  # old records unchanged
     base = load_layout("original").victim_distance
 
