@@ -23,6 +23,7 @@ agents:
   ugv: {buffer_size: 256, batch_size: 128, num_epoch: 1, time_horizon: 32, hidden_units: 16}
 stage: {window: 256, threshold: -1.0e9, count: 1}
 """
+MAX_MINUTES = 0.2  # a few hundred tiny updates; only --max-minutes ends the run
 
 
 def test_flags_are_applied_and_recorded(tmp_path):
@@ -36,10 +37,10 @@ def test_flags_are_applied_and_recorded(tmp_path):
     r = subprocess.run([sys.executable, "-m", "learner", "--local", "--envs", "2", "--workers", "1", "--quiet",
                         "--no-tensorboard", "--config", str(cfg), "--runs-dir", str(runs), "--run-id", "flags",
                         "--no-curiosity", "--stage1-only", "--randomize-layout", "--seed", "7",
-                        "--max-minutes", "0.4"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+                        "--max-minutes", str(MAX_MINUTES)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     wall = time.monotonic() - t0
     assert r.returncode == 0, r.stderr[-3000:]
-    assert wall < 0.4 * 60 + 30, f"--max-minutes 0.4 ran {wall:.0f} s"
+    assert wall < MAX_MINUTES * 60 + 30, f"--max-minutes {MAX_MINUTES} ran {wall:.0f} s"
     run = runs / "flags"
     used = load_config(run / "config.yaml")      # provenance does not stop the file from reloading
     assert used.seed == 7 and not used.stage.promote

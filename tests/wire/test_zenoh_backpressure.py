@@ -25,7 +25,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _subscriber(port: int, ready, out) -> None:
+def _subscriber(port: int, ready, pub_done, out) -> None:
     s = open_session(ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]))
     got = [0]
     alive: list[str] = []
@@ -38,12 +38,13 @@ def _subscriber(port: int, ready, out) -> None:
     s.declare_subscriber("bp/data", on_data)
     s.liveliness().declare_subscriber("bp/alive/**", lambda smp: alive.append(str(smp.kind)))
     ready.set()
-    time.sleep(PUBLISH_S + STALL_S + 4.0)
+    pub_done.wait(PUBLISH_S + STALL_S + 30.0)  # the publisher waited 2 s after its last put
+    time.sleep(1.0)                             # and its token's DELETE arrives
     out.put(("sub", got[0], alive))
     s.close()
 
 
-def _publisher(port: int, close_after_ms: int, out) -> None:
+def _publisher(port: int, close_after_ms: int, pub_done, out) -> None:
     import zenoh
     s = open_session(ZenohConfig(connect=[f"tcp/127.0.0.1:{port}"], block_close_after_ms=close_after_ms))
     token = s.liveliness().declare_token("bp/alive/p")
@@ -60,22 +61,31 @@ def _publisher(port: int, close_after_ms: int, out) -> None:
     time.sleep(2.0)
     out.put(("pub", sent, longest))
     token.undeclare()
+    pub_done.set()
     s.close()
 
 
-def _run(close_after_ms: int) -> tuple[int, float, int, list[str]]:
+def _start(close_after_ms: int):
+    """One subscriber and one publisher on their own port; the two scenarios run side by side
+    (both mostly wait on the stall), which halves the module's wall clock."""
     ctx = spawn_context()
-    port, ready, out = _free_port(), ctx.Event(), ctx.Queue()
-    sub = ctx.Process(target=_subscriber, args=(port, ready, out), daemon=True)
+    port, ready, pub_done, out = _free_port(), ctx.Event(), ctx.Event(), ctx.Queue()
+    sub = ctx.Process(target=_subscriber, args=(port, ready, pub_done, out), daemon=True)
     sub.start()
     assert ready.wait(15.0), "subscriber did not start"
-    pub = ctx.Process(target=_publisher, args=(port, close_after_ms, out), daemon=True)
+    pub = ctx.Process(target=_publisher, args=(port, close_after_ms, pub_done, out), daemon=True)
     pub.start()
+    # the events go back too: a child rebuilds them from their names, which vanish with the
+    # parent's objects (start() drops its own reference to the args)
+    return (pub, sub), out, (ready, pub_done)
+
+
+def _collect(procs, out, _events) -> tuple[int, float, int, list[str]]:
     res = {}
     for _ in range(2):
         tag, *rest = out.get(timeout=PUBLISH_S + STALL_S + 30.0)
         res[tag] = rest
-    for p in (pub, sub):
+    for p in procs:
         p.join(timeout=10)
         if p.is_alive():
             p.kill()
@@ -83,19 +93,27 @@ def _run(close_after_ms: int) -> tuple[int, float, int, list[str]]:
     return sent, longest, got, alive
 
 
-def test_default_block_close_keeps_the_session_and_every_message():
+ZENOH_DEFAULT_CLOSE_MS = 5_000  # zenoh's own wait_before_close
+
+
+@pytest.fixture(scope="module")
+def stalled_runs() -> dict[str, tuple[int, float, int, list[str]]]:
+    started = {"ours": _start(ZenohConfig().block_close_after_ms), "zenoh": _start(ZENOH_DEFAULT_CLOSE_MS)}
+    return {name: _collect(*run) for name, run in started.items()}
+
+
+def test_default_block_close_keeps_the_session_and_every_message(stalled_runs):
     assert ZenohConfig().settings()["transport/link/tx/queue/congestion_control/block/wait_before_close"] == 60_000_000
-    sent, longest, got, alive = _run(ZenohConfig().block_close_after_ms)
+    sent, longest, got, alive = stalled_runs["ours"]
     assert longest > 5.0, "the stall did not hold the publisher: the test proves nothing"
     assert got == sent, f"{sent - got} of {sent} messages lost"
     # one token for the whole run (its DELETE is the publisher's own undeclare at the end)
     assert alive.count("SampleKind.PUT") == 1, f"the publisher's session was closed and reopened: {alive}"
 
 
-@pytest.mark.parametrize("close_after_ms", [5_000])  # zenoh's own default
-def test_control_zenohs_default_closes_the_session_and_loses_messages(close_after_ms):
-    sent, longest, got, alive = _run(close_after_ms)
-    assert longest == pytest.approx(5.0, abs=1.0)
+def test_control_zenohs_default_closes_the_session_and_loses_messages(stalled_runs):
+    sent, longest, got, alive = stalled_runs["zenoh"]
+    assert longest == pytest.approx(ZENOH_DEFAULT_CLOSE_MS / 1000, abs=1.0)
     assert alive.count("SampleKind.PUT") >= 2 and got < sent  # closed, reopened, messages lost
 
 
@@ -104,8 +122,6 @@ def test_block_close_after_must_be_positive():
         ZenohConfig(block_close_after_ms=0).settings()
     assert "transport/link/tx/queue/congestion_control/block/wait_before_close" not in \
         ZenohConfig(block_close_after_ms=None).settings()
-
-
 
 
 def _stalled_subscriber(port: int, ready, out) -> None:
