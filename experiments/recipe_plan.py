@@ -129,11 +129,20 @@ VARIANTS: tuple[Variant, ...] = (
     # Of the runs with deep victims, the two stuck in stage 1 both had stacked frames (2 of 7, against
     # 0 of 8 with one frame), and live-icm alone got all five through. Seed order fixed before
     # any seed ran: the stage-1 misses (4 of history-deep-icm, 6 of history-deep, 9 of the recipe),
-    # then history-deep-icm's UGV miss (5), then the rest
+    # then history-deep-icm's UGV miss (5), then the rest. Stopped after three seeds (session 17):
+    # 4 met, 6 missed complex (the UAV short), 9 hovered in stage 1 (docs/learning.md)
     Variant("curriculum-history-icm",
             "recipe + the UAV's frames of 1, 2 and 4 s ago + its curiosity made to work + deep victims from stage 2",
             {"env.stage2_ranges": {"victim_distance_jitter": 5.5}, "env.uav_history_steps": [0, 10, 20, 40],
              **LIVE_UAV_ICM}, (4, 6, 9, 5, 3, 1, 0, 2, 7, 8)),
+    # deep victims with the UAV's working curiosity, one frame (session 17). Of the runs with one frame,
+    # neither deep victims (0 of 8) nor live-icm (0 of 5) was ever stuck in stage 1; the three
+    # candidates with stacked frames lost 3 of 9 there (curriculum-history-icm's seed 9 hovered).
+    # This is the stage 1 of a history switched on at promotion, and deep victims' misses (1, 5, 6:
+    # the UAV short at complex's fork) are what the working curiosity may fix. Seed order fixed
+    # before any seed ran: deep-victim's misses (1, 5, 6), the recipe's (9, 4, 3), then 0, 2, 7, 8
+    Variant("deep-live-icm", "recipe + deep victims + the UAV's curiosity made to work",
+            {"env.ranges.victim_distance_jitter": 5.5, **LIVE_UAV_ICM}, (1, 5, 6, 9, 4, 3, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
