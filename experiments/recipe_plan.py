@@ -143,6 +143,16 @@ VARIANTS: tuple[Variant, ...] = (
     # before any seed ran: deep-victim's misses (1, 5, 6), the recipe's (9, 4, 3), then 0, 2, 7, 8
     Variant("deep-live-icm", "recipe + deep victims + the UAV's curiosity made to work",
             {"env.ranges.victim_distance_jitter": 5.5, **LIVE_UAV_ICM}, (1, 5, 6, 9, 4, 3, 0, 2, 7, 8)),
+    # history-deep-icm with the history switched on at promotion (session 17): the UAV's past frames
+    # are zeros in stage 1 and the weights that read them start at zero (env.uav_history_from_stage),
+    # so stage 1 is a one-frame stage 1 (deep victims and live-icm: never stuck, 0 of 8 and 0 of 5),
+    # and stage 2 is history-deep-icm's, which solved complex's fork on every seed it promoted. The
+    # stacked runs lost 3 of 9 in stage 1. Seed order fixed before any seed ran: the stacked runs'
+    # stage-1 misses (4, 9, 6), history-deep-icm's UGV miss (5), then 3, 1, 0, 2, 7, 8
+    Variant("late-history-deep-icm",
+            "recipe + deep victims + the UAV's curiosity made to work + its frames of 1, 2 and 4 s ago from stage 2",
+            {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40],
+             "env.uav_history_from_stage": 2, **LIVE_UAV_ICM}, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

@@ -194,6 +194,8 @@ class LearnerCore:
             self._pending_uav_returns = []
             if self.stage != before:
                 log.info("stage 2 begins at env step %d", self.env_steps)
+                for trainer in self.trainers.values():
+                    trainer.begin_stage(self.stage)
         return True
 
     def ready(self) -> bool:

@@ -36,6 +36,7 @@ from minesar.nn.networks import ActorCritic
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
 from minesar.segment import Segment
+from minesar.sim.history import HISTORY_AGENTS, past_frame_columns
 from minesar.sim.spec import ACTION_SPECS, AGENTS, OBS_DIM, OBS_SLICES
 
 VALUE_LOSS_COEF = 0.5  # ML-Agents
@@ -116,6 +117,13 @@ class AgentTrainer:
                                agent_cfg.curiosity_encoding_size, agent_cfg.curiosity_strength,
                                input_index=curiosity_input_index(agent, agent_cfg.curiosity_inputs,
                                                                  frames)).to(self.device)
+        # a history that starts at promotion (env.uav_history_from_stage): the past frames are zeros
+        # until then and the weights that read them start at zero, so stage 1 learns a one-frame
+        # policy and promotion changes nothing until the past frames' weights have learned
+        self.past_columns = (past_frame_columns(agent, tuple(global_cfg.env.uav_history_steps))
+                             if agent in HISTORY_AGENTS and global_cfg.env.history_blank(1) else range(0))
+        if self.past_columns:
+            self.model.trunk.zero_inputs(self.past_columns)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=agent_cfg.learning_rate, eps=ADAM_EPS,
                                           **self._adam_kw())
         self.icm_optimizer = (
@@ -127,6 +135,17 @@ class AgentTrainer:
                                if agent_cfg.curiosity_enabled and agent_cfg.curiosity_normalize else None)
         self.generator = torch.Generator().manual_seed(seed)  # minibatch order
         self.updates = 0
+
+    def begin_stage(self, stage: int) -> None:
+        """The learner promoted the run to ``stage``. Where the past frames start to be seen then,
+        their normaliser statistics start as the present frame's (a frame's distribution does not
+        depend on its age), not stage 1's zeros, which would scale the first real frames by 1e4."""
+        if not self.past_columns or self.global_cfg.env.history_blank(stage):
+            return
+        frame = OBS_DIM[self.agent]
+        for start in range(frame, self.obs_dim, frame):
+            self.normalizer.mean[start:start + frame] = self.normalizer.mean[:frame]
+            self.normalizer.var[start:start + frame] = self.normalizer.var[:frame]
 
     def _adam_kw(self) -> dict[str, bool]:
         # fused Adam exists for CPU and CUDA tensors; anything else takes torch's default

@@ -81,10 +81,11 @@ class Collector:
             self._switch_stage(stage)
 
     def _switch_stage(self, stage: int) -> None:
-        """Episodes in flight belong to the old stage: cut them and start afresh. Where the env's
-        ranges change with the stage (``EnvConfig.stage2_ranges``, a curriculum) the envs are
-        built anew with the new stage's ranges, seeded apart from every earlier stage's envs."""
-        rebuild = self.env_config.ranges_for(stage) != self.env_config.ranges_for(self.stage)
+        """Episodes in flight belong to the old stage: cut them and start afresh. Where the env
+        changes with the stage (``EnvConfig.stage2_ranges``, a curriculum; the UAV's past frames
+        from ``uav_history_from_stage``) the envs are built anew for the new stage, seeded apart
+        from every earlier stage's envs."""
+        rebuild = self.env_config.env_kwargs(stage) != self.env_config.env_kwargs(self.stage)
         self.stage = stage
         for i, env in enumerate(self.envs):
             if rebuild:

@@ -17,7 +17,7 @@ Choices the paper leaves open (ours):
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Sequence
 
 import torch
 from torch import nn
@@ -53,6 +53,18 @@ class GatedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.body(x * torch.sigmoid(self.gate(x)))
+
+    @torch.no_grad()
+    def zero_inputs(self, columns: Sequence[int]) -> None:
+        """Zero every weight that reads the input ``columns`` (the gate's and the first layer's):
+        the network's output does not depend on them, and while they are zero in the data their
+        weights get no gradient and stay zero. When they start to carry values (the UAV's past
+        frames at promotion) the function is unchanged at first and learns to use them."""
+        cols = torch.as_tensor(list(columns), dtype=torch.long)
+        if cols.numel() and (int(cols.min()) < 0 or int(cols.max()) >= self.in_dim):
+            raise ValueError(f"GatedMLP.zero_inputs: columns must lie in [0, {self.in_dim}), got {list(columns)}")
+        self.gate.weight[:, cols] = 0.0
+        self.body[0].weight[:, cols] = 0.0
 
 
 class ActorCritic(nn.Module):

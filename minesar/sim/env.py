@@ -113,7 +113,7 @@ class MineEnv(ParallelEnv):
                  command_scales: CommandScales | None = None, mavlink: bool = True,
                  randomize_layout: bool | dict = False, randomize_obstacles: bool | dict = False, randomize_mine: bool | dict = False,
                  vehicle_randomization: VehicleRandomization | dict | None = None,
-                 uav_history_steps: tuple[int, ...] = ONE_FRAME) -> None:
+                 uav_history_steps: tuple[int, ...] = ONE_FRAME, uav_history_blank_past: bool = False) -> None:
         stage_agents(stage)  # refuses a stage other than 1 or 2
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']}")
@@ -142,7 +142,9 @@ class MineEnv(ParallelEnv):
         self.agents: list[str] = []
         # the UAV's frames at these ages, stacked newest first (minesar.sim.history)
         self.uav_history_steps = check_history_steps(uav_history_steps, "uav_history_steps")
-        self._uav_frames = FrameHistory("uav", self.uav_history_steps) if self.uav_history_steps != ONE_FRAME else None
+        # blank_past: the past frames are zeros until the run's history starts (env.uav_history_from_stage)
+        self._uav_frames = (FrameHistory("uav", self.uav_history_steps, blank_past=uav_history_blank_past)
+                            if self.uav_history_steps != ONE_FRAME else None)
         self.observation_spaces = {a: _obs_space(a, self.uav_history_steps if a == "uav" else ONE_FRAME)
                                    for a in self.possible_agents}
         self.action_spaces = {
@@ -540,7 +542,8 @@ class MineEnv(ParallelEnv):
 
 
 _ENV_KWARGS = {"rewards", "uav_params", "ugv_params", "command_scales", "mavlink", "randomize_layout",
-               "randomize_obstacles", "randomize_mine", "vehicle_randomization", "uav_history_steps"}
+               "randomize_obstacles", "randomize_mine", "vehicle_randomization", "uav_history_steps",
+               "uav_history_blank_past"}
 _LAYOUT_FIELDS = {f.name for f in dataclasses.fields(Layout)}
 
 
@@ -549,7 +552,7 @@ def make_env(layout: str | Layout = "original", stage: int = 2, seed: int | None
     """Build the env. ``overrides`` may name any Layout field (``tunnel_width=12``), ``shaping``
     ("potential" | "literal"), or one of: rewards, uav_params, ugv_params, command_scales,
     mavlink, randomize_layout, randomize_obstacles, randomize_mine, vehicle_randomization,
-    uav_history_steps. Anything
+    uav_history_steps, uav_history_blank_past. Anything
     else is refused."""
     lay_over = {k: v for k, v in overrides.items() if k in _LAYOUT_FIELDS}
     env_kw = {k: v for k, v in overrides.items() if k in _ENV_KWARGS}

@@ -23,7 +23,7 @@ from typing import Any, Mapping
 #   mine:      every geometric field a mine varies, and the start poses (random_mine)
 RANDOMIZATIONS: tuple[str, ...] = ("none", "obstacles", "layout", "mine")
 _KEYS = ("layout", "randomize", "ranges", "stage2_ranges", "randomize_vehicle", "vehicle_ranges", "uav_history_steps",
-         "layout_spec")
+         "uav_history_from_stage", "layout_spec")
 
 
 class EnvConfigError(ValueError):
@@ -65,6 +65,9 @@ class EnvConfig:
     # the UAV's observation: the frames at these ages (control steps), stacked newest first; [0] is
     # one frame, the paper's observation (minesar.sim.history says why frames are spaced)
     uav_history_steps: list[int] = field(default_factory=lambda: [0])   # minesar.sim.history
+    # the stage from which the past frames are seen: 1, always; 2, zeros until promotion (the policy
+    # learns stage 1 as a one-frame policy and its weights on the past frames start at zero)
+    uav_history_from_stage: int = 1
     # the layout's geometry as Layout.to_dict() gives it, used instead of loading ``layout``: set by
     # from_wire, so a remote actor builds the learner's layout without its file, or inline in a config
     layout_spec: dict[str, Any] | None = field(default=None, repr=False)
@@ -119,6 +122,11 @@ class EnvConfig:
             check_history_steps(self.uav_history_steps, f"{where}.uav_history_steps")
         except HistoryError as e:
             raise EnvConfigError(str(e)) from None
+        if isinstance(self.uav_history_from_stage, bool) or self.uav_history_from_stage not in (1, 2):
+            raise EnvConfigError(f"{where}.uav_history_from_stage: {self.uav_history_from_stage!r} is not 1 or 2")
+        if self.uav_history_from_stage != 1 and list(self.uav_history_steps) == [0]:
+            raise EnvConfigError(f"{where}.uav_history_from_stage: given, but {where}.uav_history_steps is one "
+                                 f"frame ([0]): there is no past to start")
         if self.vehicle_ranges and not self.randomize_vehicle:
             raise EnvConfigError(f"{where}.vehicle_ranges: given, but {where}.randomize_vehicle is false")
         try:
@@ -182,7 +190,12 @@ class EnvConfig:
                 "randomize_obstacles": rnd if self.randomize == "obstacles" else False,
                 "randomize_mine": rnd if self.randomize == "mine" else False,
                 "vehicle_randomization": vehicle.to_dict() if vehicle is not None else None,
-                "uav_history_steps": tuple(self.uav_history_steps)}
+                "uav_history_steps": tuple(self.uav_history_steps),
+                "uav_history_blank_past": self.history_blank(stage)}
+
+    def history_blank(self, stage: int) -> bool:
+        """Whether the UAV's past frames are zeros in episodes of ``stage``."""
+        return stage < self.uav_history_from_stage
 
     def obs_dims(self) -> dict[str, int]:
         """Each agent's observation width in this env (the UAV's frames stacked): what its policy
@@ -220,6 +233,8 @@ class EnvConfig:
             d["stage2_ranges"] = _plain(self.stage2_ranges)
         if list(self.uav_history_steps) != [0]:   # one-frame runs keep their records as they were
             d["uav_history_steps"] = list(self.uav_history_steps)
+        if self.uav_history_from_stage != 1:
+            d["uav_history_from_stage"] = int(self.uav_history_from_stage)
         if self.layout_spec is not None:
             d["layout_spec"] = _plain(self.layout_spec)
         return d
@@ -263,7 +278,8 @@ class EnvConfig:
         if self.stage2_ranges:
             rnd += f", from stage 2 {', '.join(f'{k}={_plain(v)}' for k, v in sorted(self.stage2_ranges.items()))}"
         hist = "" if list(self.uav_history_steps) == [0] else \
-            f", UAV frames {list(self.uav_history_steps)} steps old"
+            f", UAV frames {list(self.uav_history_steps)} steps old" + (
+                f" from stage {self.uav_history_from_stage}" if self.uav_history_from_stage != 1 else "")
         return f"{self.layout}, {rnd}, vehicle {'randomised' if self.randomize_vehicle else 'nominal'}{hist}"
 
     def conflicts(self, given: Mapping[str, Any]) -> list[str]:

@@ -61,10 +61,16 @@ def allowed_obs_dims(agent: str) -> tuple[int, ...]:
 class FrameHistory:
     """Stacks one agent's frames at fixed ages (control steps, newest first). Until an episode
     has lasted as long as a frame's age, that frame is the episode's first: what a vehicle that
-    has just started has seen."""
+    has just started has seen.
 
-    def __init__(self, agent: str, history_steps: tuple[int, ...]) -> None:
+    ``blank_past``: every frame but the present is zeros (the stack's width kept). A run whose
+    history starts at promotion (``env.uav_history_from_stage``) observes so until then, and its
+    policy's weights on the blank frames stay at zero (learner.ppo), so stage 1 learns what a
+    one-frame policy learns."""
+
+    def __init__(self, agent: str, history_steps: tuple[int, ...], blank_past: bool = False) -> None:
         self.agent, self.history_steps = agent, check_history_steps(history_steps, "FrameHistory")
+        self.blank_past = bool(blank_past)
         self.frame_dim = OBS_DIM[agent]
         self.width = stacked_obs_dim(agent, self.history_steps)
         self._ring = np.zeros((self.history_steps[-1] + 1, self.frame_dim), np.float32)
@@ -91,5 +97,14 @@ class FrameHistory:
         return f
 
     def _stack(self) -> np.ndarray:
+        if self.blank_past:
+            out = np.zeros(self.width, np.float32)
+            out[: self.frame_dim] = self._ring[self._newest]
+            return out
         idx = [(self._newest - k) % len(self._ring) for k in self.history_steps]
         return self._ring[idx].reshape(-1).copy()
+
+
+def past_frame_columns(agent: str, history_steps: tuple[int, ...]) -> range:
+    """The columns of a stacked observation that hold the past frames (all but the present)."""
+    return range(OBS_DIM[agent], stacked_obs_dim(agent, history_steps))
