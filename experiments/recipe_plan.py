@@ -137,7 +137,7 @@ VARIANTS: tuple[Variant, ...] = (
              **LIVE_UAV_ICM}, (4, 6, 9, 5, 3, 1, 0, 2, 7, 8)),
     # deep victims with the UAV's working curiosity, one frame (session 17). Of the runs with one frame,
     # neither deep victims (0 of 8) nor live-icm (0 of 5) was ever stuck in stage 1; the three
-    # candidates with stacked frames lost 3 of 9 there (curriculum-history-icm's seed 9 hovered).
+    # candidates with stacked frames lost 3 of 10 there (curriculum-history-icm's seed 9 hovered).
     # This is the stage 1 of a history switched on at promotion, and deep victims' misses (1, 5, 6:
     # the UAV short at complex's fork) are what the working curiosity may fix. Seed order fixed
     # before any seed ran: deep-victim's misses (1, 5, 6), the recipe's (9, 4, 3), then 0, 2, 7, 8
@@ -147,7 +147,7 @@ VARIANTS: tuple[Variant, ...] = (
     # are zeros in stage 1 and the weights that read them start at zero (env.uav_history_from_stage),
     # so stage 1 is a one-frame stage 1 (deep victims and live-icm: never stuck, 0 of 8 and 0 of 5),
     # and stage 2 is history-deep-icm's, which solved complex's fork on every seed it promoted. The
-    # stacked runs lost 3 of 9 in stage 1. Seed order fixed before any seed ran: the stacked runs'
+    # stacked runs lost 3 of 10 in stage 1. Seed order fixed before any seed ran: the stacked runs'
     # stage-1 misses (4, 9, 6), history-deep-icm's UGV miss (5), then 3, 1, 0, 2, 7, 8
     Variant("late-history-deep-icm",
             "recipe + deep victims + the UAV's curiosity made to work + its frames of 1, 2 and 4 s ago from stage 2",
