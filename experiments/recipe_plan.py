@@ -31,6 +31,10 @@ LIVE_UAV_ICM: dict[str, Any] = {
 # the UGV's curiosity made to work the same way: its observation ends with its previous action too
 # (one-hot), which the inverse model reads off s' (docs/learning.md "The curiosity that was not there")
 LIVE_UGV_ICM: dict[str, Any] = {k.replace("agents.uav.", "agents.ugv."): v for k, v in LIVE_UAV_ICM.items()}
+# history-deep-icm with the history switched on at promotion (candidate late-history-deep-icm)
+LATE_HISTORY_DEEP_ICM: dict[str, Any] = {
+    "env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40],
+    "env.uav_history_from_stage": 2, **LIVE_UAV_ICM}
 # the position estimates' origin redrawn, every other vehicle range nominal (candidate frame-offset)
 FRAME_OFFSET: dict[str, Any] = {
     "env.randomize_vehicle": True,
@@ -154,16 +158,14 @@ VARIANTS: tuple[Variant, ...] = (
     # stage-1 misses (4, 9, 6), history-deep-icm's UGV miss (5), then 3, 1, 0, 2, 7, 8
     Variant("late-history-deep-icm",
             "recipe + deep victims + the UAV's curiosity made to work + its frames of 1, 2 and 4 s ago from stage 2",
-            {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40],
-             "env.uav_history_from_stage": 2, **LIVE_UAV_ICM}, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8)),
+            LATE_HISTORY_DEEP_ICM, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8)),
     # late-history-deep-icm with the UGV's curiosity made to work as well (session 17). Where
     # late-history-deep-icm missed, the UAV reached the victim in every complex episode and the UGV
     # collided (seed 6: 16.8 %); the UGV is the half whose curiosity is still dead. Seed order fixed
     # before any seed ran: late-history-deep-icm's UGV misses (6, 5), then 4, 9, 3, 1, 0, 2, 7, 8
     Variant("late-history-live-icm",
             "late-history-deep-icm + the UGV's curiosity made to work (ICM without prev_action, normalised, decaying)",
-            {"env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40],
-             "env.uav_history_from_stage": 2, **LIVE_UAV_ICM, **LIVE_UGV_ICM}, (6, 5, 4, 9, 3, 1, 0, 2, 7, 8)),
+            {**LATE_HISTORY_DEEP_ICM, **LIVE_UGV_ICM}, (6, 5, 4, 9, 3, 1, 0, 2, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

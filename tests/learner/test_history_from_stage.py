@@ -120,7 +120,7 @@ def test_stage_1_learns_a_one_frame_policy_and_promotion_changes_no_action():
 
 def test_a_run_with_history_from_the_start_keeps_its_initialisation():
     tr = _trainer(EnvConfig.from_dict({"randomize": "obstacles", "uav_history_steps": AGES}))
-    assert _past_weights(tr).abs().min() >= 0 and _past_weights(tr).abs().max() > 0
+    assert _past_weights(tr).abs().max() > 0
     before = tr.normalizer.mean.copy()
     tr.begin_stage(2)
     np.testing.assert_array_equal(tr.normalizer.mean, before)
