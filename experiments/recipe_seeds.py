@@ -61,27 +61,55 @@ def _seeds(text: str) -> list[int]:
 
 
 class LoadSampler:
-    """The 1-minute load average every 10 s while a run trains (the table flags loaded runs)."""
+    """The 1-minute load average every 10 s while a run trains (the table flags loaded runs).
 
-    def __init__(self) -> None:
+    With a ``log``, each sample is also appended there (the run's folder), and the summary covers
+    every session the run trained in: a resumed run's first good evaluation may have come in an
+    earlier session, whose load judges that timing as much as this one's."""
+
+    def __init__(self, log: Path | None = None, every_s: float = 10.0) -> None:
         self.samples: list[float] = []
+        self.log = log
+        self.every_s = every_s
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
-        while not self._stop.wait(10.0):
-            self.samples.append(os.getloadavg()[0])
+        while not self._stop.wait(self.every_s):
+            load = os.getloadavg()[0]
+            self.samples.append(load)
+            if self.log is not None:
+                self.log.parent.mkdir(parents=True, exist_ok=True)
+                with self.log.open("a") as fh:
+                    fh.write(f"{time.time():.0f} {load:.2f}\n")
 
     def __enter__(self) -> "LoadSampler":
+        if self.log is not None and self.log.is_file() and not self.log.read_bytes().endswith(b"\n"):
+            with self.log.open("a") as fh:   # a session killed mid-line: this one starts on a line of its own
+                fh.write("\n")
         self._t.start()
         return self
 
     def __exit__(self, *exc: Any) -> None:
         self._stop.set()
+        self._t.join()
+
+    def _all_samples(self) -> list[float]:
+        if self.log is None or not self.log.is_file():
+            return list(self.samples)
+        out = []
+        for line in self.log.read_text().splitlines():
+            try:
+                _, load = line.split()
+                out.append(float(load))
+            except ValueError:
+                continue   # a line cut short by a kill mid-write
+        return out
 
     def summary(self) -> dict[str, float]:
-        s = sorted(self.samples) or [os.getloadavg()[0]]
-        return {"load_median": s[len(s) // 2], "load_max": s[-1], "cores": os.cpu_count() or 0}
+        s = sorted(self._all_samples()) or [os.getloadavg()[0]]
+        return {"load_median": s[len(s) // 2], "load_max": s[-1], "cores": os.cpu_count() or 0,
+                "load_samples": len(s)}
 
 
 def summarize_run(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -136,7 +164,7 @@ def run_one(variant_name: str, seed: int, args: argparse.Namespace) -> Path | No
     train = ["bash", str(ROOT / "scripts" / "launch_local.sh"), "--config", str(cfg_path), "--seed", str(seed),
              "--run-id", rid, "--listen", f"tcp/127.0.0.1:{args.port or _free_port()}", *resume, *v.launch_args]
     t0 = time.time()
-    with LoadSampler() as load:
+    with LoadSampler(run_dir / "load.txt") as load:
         rc = _run(train, log, args.dry_run)
     if rc != 0:
         print(f"{rid}: training exited {rc} (see {log}); not evaluated", file=sys.stderr)

@@ -180,3 +180,18 @@ def test_every_variants_config_is_one_the_learner_accepts(tmp_path):
         cfg = load_config(path)
         assert cfg.env.layout == "original", v.name      # every variant trains on original only
     assert load_config(tmp_path / "history-deep.yaml").env.obs_dims()["uav"] == 4 * 34
+
+
+def test_the_load_of_a_resumed_run_covers_every_session_it_trained_in(tmp_path):
+    """A resumed run's first good evaluation may have come in an earlier session: the load that
+    judges its timing is every session's, read back from the run's folder, not only the last one's."""
+    log = tmp_path / "run" / "load.txt"
+    log.parent.mkdir()
+    log.write_text("1 9.50\n2 9.50\n3 9.5")          # an earlier, loaded session (its last line cut short)
+    with recipe_seeds.LoadSampler(log, every_s=0.02) as s:
+        while len(s.samples) < 3:
+            pass
+    summary = s.summary()
+    assert summary["load_samples"] == 3 + len(s.samples)
+    assert summary["load_max"] == 9.5
+    assert recipe_seeds.LoadSampler(None).summary()["load_samples"] == 1   # nothing sampled: the load now
