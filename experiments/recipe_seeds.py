@@ -36,8 +36,8 @@ from typing import Any
 
 import yaml
 
-from experiments.recipe_plan import (EVAL_EPISODES, EVAL_LAYOUTS, GOOD_EVAL, VARIANTS, apply_overrides, by_name,
-                                     meets_goal, run_id)
+from experiments.recipe_plan import (EVAL_EPISODES, EVAL_LAYOUTS, GOOD_EVAL, VARIANTS, Variant, apply_overrides,
+                                     by_name, meets_goal, run_id)
 from minesar.metrics import read_rows
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,6 +141,16 @@ def _run(cmd: list[str], log: Path, dry: bool) -> int:
         return subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT).returncode
 
 
+def variant_config(v: Variant, max_steps: int = 3_000_000) -> dict[str, Any]:
+    """The config a run of ``v`` trains: recipe.yaml with the variant's overrides, for ``max_steps``."""
+    cfg = apply_overrides(yaml.safe_load(RECIPE.read_text()), v.overrides)
+    if "max_steps" in v.overrides:   # the schedules decay over the variant's max_steps; the budget cuts it
+        cfg["stop_at_steps"] = max_steps
+    else:
+        cfg["max_steps"] = max_steps
+    return cfg
+
+
 def run_one(variant_name: str, seed: int, args: argparse.Namespace) -> Path | None:
     v = by_name(variant_name)
     rid = run_id(v.name, seed)
@@ -152,11 +162,7 @@ def run_one(variant_name: str, seed: int, args: argparse.Namespace) -> Path | No
     run_dir = runs / rid
     runs.mkdir(parents=True, exist_ok=True)
     cfg_path = runs / f"{rid}.config.yaml"
-    cfg = apply_overrides(yaml.safe_load(RECIPE.read_text()), v.overrides)
-    if "max_steps" in v.overrides:   # the schedules decay over the variant's max_steps; the budget cuts it
-        cfg["stop_at_steps"] = args.max_steps
-    else:
-        cfg["max_steps"] = args.max_steps
+    cfg = variant_config(v, args.max_steps)
     if not args.dry_run:
         cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     log = runs / f"{rid}.log"

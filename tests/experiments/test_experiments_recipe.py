@@ -195,3 +195,28 @@ def test_the_load_of_a_resumed_run_covers_every_session_it_trained_in(tmp_path):
     assert summary["load_samples"] == 3 + len(s.samples)
     assert summary["load_max"] == 9.5
     assert recipe_seeds.LoadSampler(None).summary()["load_samples"] == 1   # nothing sampled: the load now
+
+
+def test_every_committed_result_is_what_its_variant_trains_today(tmp_path):
+    """A variant's overrides are over recipe.yaml as it is now: when the recipe changes, every variant
+    that ran on the old one must be rewritten to say the same config again, or its committed results
+    stop being reproducible by ``recipe_seeds --variant V``. Compared as the learner reads them (a key
+    left at its default equals the default written out)."""
+    import dataclasses
+
+    import yaml
+
+    from learner.config import load_config
+
+    def resolved(path):   # a range left at the generator's default equals that default written out
+        cfg = load_config(path)
+        return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, ranges=cfg.env.effective_ranges()))
+    results = sorted(recipe_seeds.OUT.glob("*.json"))
+    assert len(results) >= 10
+    for path in results:
+        r = json.loads(path.read_text())
+        ran, now = tmp_path / "ran.yaml", tmp_path / "now.yaml"
+        ran.write_text(yaml.safe_dump(r["config"]))
+        now.write_text(yaml.safe_dump(recipe_seeds.variant_config(by_name(r["variant"]), r["config"].get(
+            "stop_at_steps", r["config"]["max_steps"]))))
+        assert resolved(ran) == resolved(now), path.name
