@@ -155,7 +155,8 @@ VARIANTS: tuple[Variant, ...] = (
     # so stage 1 is a one-frame stage 1 (deep victims and live-icm: never stuck, 0 of 8 and 0 of 5),
     # and stage 2 is history-deep-icm's, which solved complex's fork on every seed it promoted. The
     # stacked runs lost 3 of 10 in stage 1. Seed order fixed before any seed ran: the stacked runs'
-    # stage-1 misses (4, 9, 6), history-deep-icm's UGV miss (5), then 3, 1, 0, 2, 7, 8
+    # stage-1 misses (4, 9, 6), history-deep-icm's UGV miss (5), then 3, 1, 0, 2, 7, 8. Stopped after
+    # six seeds (session 18): 4 met, 6 the UGV short, 1 the UAV short (docs/learning.md)
     Variant("late-history-deep-icm",
             "recipe + deep victims + the UAV's curiosity made to work + its frames of 1, 2 and 4 s ago from stage 2",
             LATE_HISTORY_DEEP_ICM, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8)),
