@@ -4,9 +4,11 @@
         --episodes 1000 --workers 2 --seed 0 [--json OUT]
 
 --checkpoint takes a learner checkpoint (.pt), a run folder (its latest checkpoint) or a
-folder with uav.pt/ugv.pt policy files. Without --layout or a --randomize-* flag the episodes
-run in the env the run recorded (its config's env: section); with one, in the env the flags
-describe (a --layout alone is that layout, fixed). Success is the paper's Table III measure: the UGV
+folder with uav.pt/ugv.pt policy files (a run's policies/, or a snapshot its periodic evaluation
+kept in evals/vNNNNNN: both read the run's config). Without --layout or a --randomize-* flag the
+episodes run in the env the run recorded (its config's env: section); with one, in the env the
+flags describe (a --layout alone is that layout, fixed; the observation, history included, stays
+the run's). Success is the paper's Table III measure: the UGV
 reaches the victim (planar distance < theta_1); for a stage-1 checkpoint, the UAV's arrival.
 """
 from __future__ import annotations
@@ -202,7 +204,9 @@ def recorded_env(path: str | Path) -> EnvConfig | None:
         if not isinstance(config, dict):
             return None
     else:
-        for folder in (p, p.parent):
+        # a policy folder: its run's config sits beside it (policies/), or two up for the snapshots the
+        # periodic evaluation keeps (evals/vNNNNNN)
+        for folder in (p, p.parent, *((p.parent.parent,) if p.parent.name == "evals" else ())):
             if (folder / "config.yaml").is_file():
                 import yaml
                 try:

@@ -120,6 +120,12 @@ def test_eval_uses_the_recorded_env_of_new_and_old_runs(tmp_path):
     cfg = load_config("configs/recipe.yaml")
     save_config(cfg, run / "config.yaml")
     assert recorded_env(run) == cfg.env
+    for kept in ("policies", "evals/v000280"):   # the final policies, a periodic evaluation's snapshot
+        (run / kept).mkdir(parents=True)
+        assert recorded_env(run / kept) == cfg.env, kept
+    (tmp_path / "other" / "elsewhere" / "v000280").mkdir(parents=True)
+    save_config(cfg, tmp_path / "other" / "config.yaml")
+    assert recorded_env(tmp_path / "other" / "elsewhere" / "v000280") is None   # two up only under evals/
     # a shipped model from before the env section: its provenance flags
     old = recorded_env("models/paper-protocol-v2")
     assert old is not None and old.layout == "original" and old.randomize == "obstacles"
