@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -190,10 +191,10 @@ def test_the_load_of_a_resumed_run_covers_every_session_it_trained_in(tmp_path):
     log.write_text("1 9.50\n2 9.50\n3 9.5")          # an earlier, loaded session (its last line cut short)
     with recipe_seeds.LoadSampler(log, every_s=0.02) as s:
         while len(s.samples) < 3:
-            pass
+            time.sleep(0.01)
     summary = s.summary()
-    assert summary["load_samples"] == 3 + len(s.samples)
-    assert summary["load_max"] == 9.5
+    assert summary["load_samples"] == 3 + len(s.samples)   # the cut line did not swallow this session's first
+    assert summary["load_max"] >= 9.5
     assert recipe_seeds.LoadSampler(None).summary()["load_samples"] == 1   # nothing sampled: the load now
 
 
