@@ -163,7 +163,7 @@ VARIANTS: tuple[Variant, ...] = (
     # late-history-deep-icm with the UGV's curiosity made to work as well (session 17). Where
     # late-history-deep-icm missed, the UAV reached the victim in every complex episode and the UGV
     # collided (seed 6: 16.8 %); the UGV is the half whose curiosity is still dead. Seed order fixed
-    # before any seed ran: late-history-deep-icm's UGV misses (6, 5), then 4, 9, 3, 1, 0, 2, 7, 8
+    # before any seed ran: late-history-deep-icm's UGV misses (6, 5), then 4, 9, 3, 1, 0, 2, 7, 8.
     # Stopped after three seeds (session 18): 5 met, 6 and 4 the UAV short (docs/learning.md)
     Variant("late-history-live-icm",
             "late-history-deep-icm + the UGV's curiosity made to work (ICM without prev_action, normalised, decaying)",

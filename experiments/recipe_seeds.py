@@ -79,14 +79,15 @@ class LoadSampler:
             load = os.getloadavg()[0]
             self.samples.append(load)
             if self.log is not None:
-                self.log.parent.mkdir(parents=True, exist_ok=True)
                 with self.log.open("a") as fh:
                     fh.write(f"{time.time():.0f} {load:.2f}\n")
 
     def __enter__(self) -> "LoadSampler":
-        if self.log is not None and self.log.is_file() and not self.log.read_bytes().endswith(b"\n"):
-            with self.log.open("a") as fh:   # a session killed mid-line: this one starts on a line of its own
-                fh.write("\n")
+        if self.log is not None:
+            self.log.parent.mkdir(parents=True, exist_ok=True)
+            if self.log.is_file() and not self.log.read_bytes().endswith(b"\n"):
+                with self.log.open("a") as fh:   # a session killed mid-line: this one starts on a line of its own
+                    fh.write("\n")
         self._t.start()
         return self
 

@@ -206,7 +206,8 @@ def recorded_env(path: str | Path) -> EnvConfig | None:
     else:
         # a policy folder: its run's config sits beside it (policies/), or two up for the snapshots the
         # periodic evaluation keeps (evals/vNNNNNN)
-        for folder in (p, p.parent, *((p.parent.parent,) if p.parent.name == "evals" else ())):
+        folders = [p, p.parent] + ([p.parent.parent] if p.parent.name == "evals" else [])
+        for folder in folders:
             if (folder / "config.yaml").is_file():
                 import yaml
                 try:
