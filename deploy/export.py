@@ -36,7 +36,7 @@ PARITY_OBSERVATIONS = 10_000
 
 def _exportable(policy: Any):
     """The policy as one module: float64 normalisation exactly as RunningMeanStd does it, the
-    trunk, and the deterministic head."""
+    trunk, and the deterministic head (mirror-averaged for a mirror-equivariant network)."""
     import torch
     from torch import nn
 
@@ -45,8 +45,7 @@ def _exportable(policy: Any):
     class Exportable(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.trunk = policy.model.trunk
-            self.head = policy.model.policy_head
+            self.model = policy.model  # its policy_output: the mirror-averaged head of a mirrored network
             norm = policy.normalizer
             self.register_buffer("mean", torch.tensor(norm.mean, dtype=torch.float64))
             self.register_buffer("std", torch.tensor(np.sqrt(norm.var + EPS), dtype=torch.float64))
@@ -55,7 +54,7 @@ def _exportable(policy: Any):
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             z = ((obs.to(torch.float64) - self.mean) / self.std).clamp(-self.clip, self.clip).to(torch.float32)
-            out = self.head(self.trunk(z))
+            out = self.model.policy_output(z)
             return out.clamp(-1.0, 1.0) if self.continuous else out.argmax(-1)
 
     return Exportable().eval()

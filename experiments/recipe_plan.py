@@ -168,6 +168,16 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("late-history-live-icm",
             "late-history-deep-icm + the UGV's curiosity made to work (ICM without prev_action, normalised, decaying)",
             {**LATE_HISTORY_DEEP_ICM, **LIVE_UGV_ICM}, (6, 5, 4, 9, 3, 1, 0, 2, 7, 8)),
+    # mirror-equivariant policies for both vehicles (session 19; minesar.sim.mirror, docs/learning.md
+    # "Mirror symmetry"). Every training world is as likely as its mirror image, and the failures
+    # are asymmetries the worlds do not ask for: stage 1's one-branch mode (the UAV takes the same
+    # branch whatever the draw) and, on complex, the UAV flying one side of the wide tunnel before
+    # the fork whichever branch holds the victim (late-history-deep-icm's seed 1). A policy built
+    # to be equivariant cannot prefer a side it has no reason for. Seed order fixed before any seed
+    # ran: the recipe's misses (9, 4, 3), then 0, 1, 2, 5, 6, 7, 8
+    Variant("mirror", "recipe + mirror-equivariant policies (both vehicles)",
+            {"agents.uav.mirror_symmetric": True, "agents.ugv.mirror_symmetric": True},
+            (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

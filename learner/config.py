@@ -70,6 +70,10 @@ class AgentConfig:
     max_grad_norm: float = _p(0.5, 0.0, None, lo_open=True)
     value_clip: bool = _p(True)                      # clip value change per head to epsilon
     init_log_std: float = _p(-1.0, -5.0, 2.0)        # continuous policies: initial log std (see paper.yaml)
+    # true: the policy is mirror-equivariant (minesar.sim.mirror, minesar.nn.networks): in the
+    # mirror image of a world it does the mirror image of what it does here, so it cannot favour a
+    # side or a branch for no reason it observes (docs/learning.md, "Mirror symmetry")
+    mirror_symmetric: bool = _p(False)
 
 
 # The paper's UGV column where it differs from the UAV one.

@@ -32,7 +32,7 @@ from learner.gae import gae_flat
 from learner.intrinsic_norm import IntrinsicRewardNormalizer
 from learner.schedule import BETA_FLOOR, EPSILON_FLOOR, LR_FLOOR, decayed
 from minesar.nn.icm import ICM, successor_index
-from minesar.nn.networks import ActorCritic
+from minesar.nn.networks import ActorCritic, mirror_maps
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
 from minesar.segment import Segment
@@ -109,8 +109,11 @@ class AgentTrainer:
         # Initialise from the config's seed, whatever the global torch RNG holds.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
+            # mirror_symmetric: the policy acts in a mirrored world as the mirror of what it does here
+            # (minesar.sim.mirror), and the normaliser's statistics are kept mirror-symmetric for it
+            self.mirror = mirror_maps(agent, obs_dim) if agent_cfg.mirror_symmetric else None
             self.model = ActorCritic(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
-                                     log_std_init=agent_cfg.init_log_std).to(self.device)
+                                     log_std_init=agent_cfg.init_log_std, mirror=self.mirror).to(self.device)
             self.icm: ICM | None = None
             if agent_cfg.curiosity_enabled:
                 self.icm = ICM(obs_dim, self.spec, agent_cfg.hidden_units, agent_cfg.num_layers,
@@ -191,7 +194,7 @@ class AgentTrainer:
             group["lr"] = hp["learning_rate"]
         eps = hp["epsilon"]
 
-        self.normalizer.update(b["obs"])
+        self.normalizer.update(b["obs"], mirror=self.mirror[0] if self.mirror else None)
         obs = self._tensor(self.normalizer.normalize(b["obs"]))
         next_obs = self._tensor(self.normalizer.normalize(b["next_obs"]))
         actions = self._tensor(b["actions"])

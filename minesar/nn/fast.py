@@ -51,8 +51,14 @@ class NumpyPolicyNet:
     them) and ``net_kwargs``; rebuild (``from_state``) whenever the weights change.
     """
 
-    def __init__(self, state_dict: Mapping[str, Any], net_kwargs: Mapping[str, Any]) -> None:
+    def __init__(self, state_dict: Mapping[str, Any], net_kwargs: Mapping[str, Any],
+                 mirror: tuple[Any, Any] | None = None) -> None:
+        """``mirror``: the ``(observation map, action map)`` of a mirror-equivariant network
+        (``minesar.nn.networks.ActorCritic.mirror``), averaged here the same way."""
         sd = {k: np.asarray(v, np.float32) for k, v in state_dict.items()}
+        if bool(net_kwargs.get("mirror")) != (mirror is not None):
+            raise ValueError("NumpyPolicyNet: net_kwargs.mirror and the mirror maps disagree")
+        self.mirror = mirror
         layers = int(net_kwargs["layers"])
         self.continuous = str(net_kwargs["action_kind"]) == "continuous"
         self.action_dim = int(net_kwargs["action_dim"])
@@ -66,6 +72,8 @@ class NumpyPolicyNet:
         self.head_b = sd["policy_head.bias"]
         if self.continuous:
             self.log_std = sd["log_std"]
+            if mirror is not None:
+                self.log_std = (0.5 * (self.log_std + self.log_std[list(mirror[1].perm)])).astype(np.float32)
             self.std = np.exp(self.log_std)
 
     @classmethod
@@ -73,15 +81,23 @@ class NumpyPolicyNet:
         """From a policy state (``minesar.nn.policy.make_policy_state``)."""
         return cls(state["state_dict"], state["net_kwargs"])
 
-    def head(self, x: np.ndarray) -> np.ndarray:
-        """Policy head output ``[N, action_dim]`` for normalised obs ``[N, obs_dim]``:
-        the Gaussian mean (continuous) or the logits (discrete)."""
-        x = np.asarray(x, np.float32)
+    def _head(self, x: np.ndarray) -> np.ndarray:
         h = x * _sigmoid(x @ self.gate_w + self.gate_b)
         for w, b in self.body:
             h = h @ w + b
             h = h * _sigmoid(h)  # SiLU
         return h @ self.head_w + self.head_b
+
+    def head(self, x: np.ndarray) -> np.ndarray:
+        """Policy head output ``[N, action_dim]`` for normalised obs ``[N, obs_dim]``:
+        the Gaussian mean (continuous) or the logits (discrete)."""
+        x = np.asarray(x, np.float32)
+        if self.mirror is None:
+            return self._head(x)
+        obs_map, act_map = self.mirror
+        n = x.shape[0]
+        out = self._head(np.concatenate([x, obs_map(x).astype(np.float32)], axis=0))
+        return (0.5 * (out[:n] + act_map(out[n:]))).astype(np.float32)
 
     def act(self, x: np.ndarray, rng: np.random.Generator, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """``(actions, logp)`` like ``ActorCritic.act``: continuous actions unclipped float32

@@ -13,6 +13,12 @@ Choices the paper leaves open (ours):
 - continuous entropy is the *mean* over action dimensions (ML-Agents'
   GaussianDistInstance.entropy), so the paper's beta means what it meant there;
   log-prob is the sum over dimensions (a proper joint density for the PPO ratio).
+
+Ours, optional (``mirror``): a mirror-equivariant policy. The mine's training worlds are as likely
+as their mirror images (``minesar.sim.mirror``), so the network is built to act in a mirrored
+world as the mirror of what it does here: its policy output is the mean of the head at ``x`` and
+the mirrored head at the mirrored ``x``, its values the mean of both. Exact by construction, no
+new weights; it costs one more trunk pass per batch.
 """
 from __future__ import annotations
 
@@ -23,7 +29,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Distribution, Normal
 
-from minesar.sim.spec import ActionSpec
+from minesar.sim.mirror import MirrorMap, action_mirror, observation_mirror
+from minesar.sim.spec import ACTION_SPECS, ActionSpec
 
 VALUE_HEADS: tuple[str, str] = ("extrinsic", "curiosity")
 
@@ -67,15 +74,34 @@ class GatedMLP(nn.Module):
         self.body[0].weight[:, cols] = 0.0
 
 
+def mirror_maps(agent: str, obs_dim: int) -> tuple[MirrorMap, MirrorMap]:
+    """``(observation map, action map)`` of ``agent`` for an ``ActorCritic(mirror=...)``."""
+    return observation_mirror(agent, obs_dim), action_mirror(agent)
+
+
+def agent_of(net_kwargs: dict[str, Any]) -> str:
+    """The agent whose action spec ``net_kwargs`` declares (the UAV's is continuous, the UGV's
+    discrete): what a mirrored network needs to rebuild its maps."""
+    spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
+    for agent, s in ACTION_SPECS.items():
+        if s == spec:
+            return agent
+    raise ValueError(f"net_kwargs: no agent has the action spec {spec}")
+
+
 class ActorCritic(nn.Module):
     """Shared gated trunk; policy head; value heads ``VALUE_HEADS`` (extrinsic, curiosity).
 
     All inputs are *normalised* observations ``[N, obs_dim]``. Values are ``[N, 2]`` in
-    the order of ``VALUE_HEADS``.
+    the order of ``VALUE_HEADS``. ``mirror``: ``mirror_maps(agent, obs_dim)`` for a
+    mirror-equivariant network (the module docstring); its normalised inputs must come from a
+    mirror-symmetric normaliser (``RunningMeanStd.update(x, mirror=...)``), so that mirroring
+    commutes with normalising.
     """
 
     def __init__(
-        self, obs_dim: int, action_spec: ActionSpec, hidden: int = 256, layers: int = 2, log_std_init: float = 0.0
+        self, obs_dim: int, action_spec: ActionSpec, hidden: int = 256, layers: int = 2, log_std_init: float = 0.0,
+        mirror: tuple[MirrorMap, MirrorMap] | None = None,
     ) -> None:
         super().__init__()
         if action_spec.kind not in ("continuous", "discrete"):
@@ -89,6 +115,18 @@ class ActorCritic(nn.Module):
             "hidden": int(hidden),
             "layers": int(layers),
         }
+        self.mirror = mirror
+        if mirror is not None:
+            obs_map, act_map = mirror
+            if obs_map.dim != obs_dim or act_map.dim != action_spec.dim:
+                raise ValueError(f"ActorCritic: mirror maps of widths {obs_map.dim}/{act_map.dim}, "
+                                 f"want {obs_dim}/{action_spec.dim}")
+            self.net_kwargs["mirror"] = True
+            # not in the state_dict: the maps are the agent's, rebuilt from net_kwargs
+            self.register_buffer("obs_perm", torch.tensor(obs_map.perm, dtype=torch.long), persistent=False)
+            self.register_buffer("obs_sign", torch.tensor(obs_map.sign, dtype=torch.float32), persistent=False)
+            self.register_buffer("act_perm", torch.tensor(act_map.perm, dtype=torch.long), persistent=False)
+            self.register_buffer("act_sign", torch.tensor(act_map.sign, dtype=torch.float32), persistent=False)
         self.trunk = GatedMLP(obs_dim, hidden, layers)
         self.policy_head = layer_init(nn.Linear(hidden, action_spec.dim), gain=0.01)
         if action_spec.is_continuous:
@@ -99,23 +137,53 @@ class ActorCritic(nn.Module):
     def from_kwargs(cls, net_kwargs: dict[str, Any]) -> "ActorCritic":
         """Rebuild from ``net_kwargs`` (as stored in policy files and weights messages)."""
         spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
-        return cls(int(net_kwargs["obs_dim"]), spec, int(net_kwargs["hidden"]), int(net_kwargs["layers"]))
+        obs_dim = int(net_kwargs["obs_dim"])
+        mirror = mirror_maps(agent_of(net_kwargs), obs_dim) if net_kwargs.get("mirror") else None
+        return cls(obs_dim, spec, int(net_kwargs["hidden"]), int(net_kwargs["layers"]), mirror=mirror)
 
-    def _dist_from_features(self, h: torch.Tensor) -> Distribution:
-        out = self.policy_head(h)
+    def _mirrored(self, obs_norm: torch.Tensor) -> torch.Tensor:
+        """``obs_norm`` stacked over its mirror image ``[2N, obs_dim]``: one trunk pass for both."""
+        return torch.cat([obs_norm, obs_norm.index_select(-1, self.obs_perm) * self.obs_sign], dim=0)
+
+    def _head_and_values(self, obs_norm: torch.Tensor, heads: str) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """The policy head's output and/or the values (``heads``: "pv", "p" or "v"), mirror-averaged."""
+        if self.mirror is None:
+            h = self.trunk(obs_norm)
+            return (self.policy_head(h) if "p" in heads else None), (self.value_head(h) if "v" in heads else None)
+        n = obs_norm.shape[0]
+        h = self.trunk(self._mirrored(obs_norm))
+        out = values = None
+        if "p" in heads:
+            o = self.policy_head(h)
+            out = 0.5 * (o[:n] + o[n:].index_select(-1, self.act_perm) * self.act_sign)
+        if "v" in heads:
+            v = self.value_head(h)
+            values = 0.5 * (v[:n] + v[n:])
+        return out, values
+
+    def _log_std(self) -> torch.Tensor:
+        if self.mirror is None:
+            return self.log_std
+        return 0.5 * (self.log_std + self.log_std.index_select(0, self.act_perm))
+
+    def _dist(self, out: torch.Tensor) -> Distribution:
         if self.action_spec.is_continuous:
-            return Normal(out, self.log_std.exp().expand_as(out))
+            return Normal(out, self._log_std().exp().expand_as(out))
         return Categorical(logits=out)
 
+    def policy_output(self, obs_norm: torch.Tensor) -> torch.Tensor:
+        """The policy head's output: the Gaussian mean (continuous) or the logits (discrete)."""
+        return self._head_and_values(obs_norm, "p")[0]
+
     def forward(self, obs_norm: torch.Tensor) -> tuple[Distribution, torch.Tensor]:
-        h = self.trunk(obs_norm)
-        return self._dist_from_features(h), self.value_head(h)
+        out, values = self._head_and_values(obs_norm, "pv")
+        return self._dist(out), values
 
     def dist(self, obs_norm: torch.Tensor) -> Distribution:
-        return self._dist_from_features(self.trunk(obs_norm))
+        return self._dist(self.policy_output(obs_norm))
 
     def values(self, obs_norm: torch.Tensor) -> torch.Tensor:
-        return self.value_head(self.trunk(obs_norm))
+        return self._head_and_values(obs_norm, "v")[1]
 
     def log_prob(self, dist: Distribution, actions: torch.Tensor) -> torch.Tensor:
         """Joint log-prob ``[N]`` (summed over continuous dimensions)."""

@@ -6,7 +6,7 @@ policy file and weights message: ``state_dict()`` is plain numpy / python.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -21,9 +21,14 @@ class RunningMeanStd:
         self.var = np.ones(self.shape, np.float64)
         self.count = 0.0
 
-    def update(self, x: np.ndarray) -> None:
-        """Merge a batch ``[N, *shape]`` into the running statistics."""
+    def update(self, x: np.ndarray, mirror: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        """Merge a batch ``[N, *shape]`` into the running statistics. ``mirror``: a
+        ``minesar.sim.mirror.MirrorMap``; the batch is merged with its mirror image, so the
+        statistics stay mirror-symmetric and normalising commutes with mirroring (what a
+        mirror-equivariant ``ActorCritic`` reads)."""
         x = np.asarray(x, np.float64).reshape((-1, *self.shape))
+        if mirror is not None:
+            x = np.concatenate([x, mirror(x)], axis=0)
         n = float(x.shape[0])
         if n == 0:
             return

@@ -8,7 +8,7 @@ arrays travel as `minesar.wire.arrays` maps. Kinds:
   terminated, truncated, next_obs}, episodes[{agent, ret, length, arrived, collided,
   timeout, success}])
 - ``weights`` the learner's policy (run_id, version, stage, agents{agent: {net{name: array},
-  net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip]}, obs_norm{mean, var, count}}},
+  net_kwargs{obs_dim, action_kind, action_dim, hidden, layers[, norm_clip][, mirror]}, obs_norm{mean, var, count}}},
   env: the run's env as `EnvConfig.to_wire` gives it, or nil; pace: the samples the whole fleet
   collects per policy version, the learner's ask from its buffer sizes, or nil);
   the net must be exactly the declared network (`net_layout`: every tensor's name, shape and
@@ -73,7 +73,7 @@ _KEYS = {
 _AGENT_W_KEYS = frozenset(("net", "net_kwargs", "obs_norm"))
 # The declared architecture (minesar.nn.networks.ActorCritic.net_kwargs + the normaliser's clip).
 _NET_KWARGS = frozenset(("obs_dim", "action_kind", "action_dim", "hidden", "layers"))
-_NET_KWARGS_OPTIONAL = frozenset(("norm_clip",))
+_NET_KWARGS_OPTIONAL = frozenset(("norm_clip", "mirror"))
 MAX_HIDDEN = 8192
 MAX_LAYERS = 16
 NET_DTYPE = np.float32
@@ -369,6 +369,8 @@ def check_net_kwargs(agent: str, kwargs: Any) -> dict[str, Any]:
         raise WireError("architecture", f"{what}.action_dim: {kwargs['action_dim']}, agent {agent!r} has {spec.dim}")
     out["hidden"] = _int(kwargs["hidden"], what + ".hidden", 1, MAX_HIDDEN)
     out["layers"] = _int(kwargs["layers"], what + ".layers", 1, MAX_LAYERS)
+    if "mirror" in kwargs:
+        out["mirror"] = _bool(kwargs["mirror"], what + ".mirror")
     if "norm_clip" in kwargs:
         clip = _float(kwargs["norm_clip"], what + ".norm_clip")
         if clip <= 0:
