@@ -178,6 +178,14 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("mirror", "recipe + mirror-equivariant policies (both vehicles)",
             {"agents.uav.mirror_symmetric": True, "agents.ugv.mirror_symmetric": True},
             (9, 4, 3, 0, 1, 2, 5, 6, 7, 8)),
+    # mirror with the UAV's curiosity made to work (session 19). mirror's seed 4 hovered in stage 1
+    # from the start (arrival 0 through 2.3 M env steps, the paper-form ICM's reward at 0 by 0.2 M:
+    # the dead curiosity of docs/learning.md "The curiosity that was not there"); live-icm got stage 1
+    # through on all five of its seeds and lost complex on the UAV, which is what mirror acts on.
+    # Seed order fixed before any seed ran: mirror's miss (4), the recipe's (9, 3), then 0, 1, 2, 5, 6, 7, 8
+    Variant("mirror-icm", "recipe + mirror-equivariant policies + the UAV's curiosity made to work",
+            {"agents.uav.mirror_symmetric": True, "agents.ugv.mirror_symmetric": True, **LIVE_UAV_ICM},
+            (4, 9, 3, 0, 1, 2, 5, 6, 7, 8)),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and
