@@ -32,7 +32,8 @@ from learner.gae import gae_flat
 from learner.intrinsic_norm import IntrinsicRewardNormalizer
 from learner.schedule import BETA_FLOOR, EPSILON_FLOOR, LR_FLOOR, decayed
 from minesar.nn.icm import ICM, successor_index
-from minesar.nn.networks import ActorCritic, mirror_maps
+from minesar.nn.networks import ActorCritic
+from minesar.sim.mirror import mirror_maps
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import make_policy_state
 from minesar.segment import Segment

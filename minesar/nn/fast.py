@@ -16,6 +16,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from minesar.sim.mirror import mirror_maps_of
+
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _BLAS_LIMITED = False
 
@@ -79,7 +81,7 @@ class NumpyPolicyNet:
     @classmethod
     def from_state(cls, state: Mapping[str, Any]) -> "NumpyPolicyNet":
         """From a policy state (``minesar.nn.policy.make_policy_state``)."""
-        return cls(state["state_dict"], state["net_kwargs"])
+        return cls(state["state_dict"], state["net_kwargs"], mirror_maps_of(state["net_kwargs"]))
 
     def _head(self, x: np.ndarray) -> np.ndarray:
         h = x * _sigmoid(x @ self.gate_w + self.gate_b)

@@ -29,8 +29,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Distribution, Normal
 
-from minesar.sim.mirror import MirrorMap, action_mirror, observation_mirror
-from minesar.sim.spec import ACTION_SPECS, ActionSpec
+from minesar.sim.mirror import MirrorMap, mirror_maps_of
+from minesar.sim.spec import ActionSpec
 
 VALUE_HEADS: tuple[str, str] = ("extrinsic", "curiosity")
 
@@ -74,26 +74,11 @@ class GatedMLP(nn.Module):
         self.body[0].weight[:, cols] = 0.0
 
 
-def mirror_maps(agent: str, obs_dim: int) -> tuple[MirrorMap, MirrorMap]:
-    """``(observation map, action map)`` of ``agent`` for an ``ActorCritic(mirror=...)``."""
-    return observation_mirror(agent, obs_dim), action_mirror(agent)
-
-
-def agent_of(net_kwargs: dict[str, Any]) -> str:
-    """The agent whose action spec ``net_kwargs`` declares (the UAV's is continuous, the UGV's
-    discrete): what a mirrored network needs to rebuild its maps."""
-    spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
-    for agent, s in ACTION_SPECS.items():
-        if s == spec:
-            return agent
-    raise ValueError(f"net_kwargs: no agent has the action spec {spec}")
-
-
 class ActorCritic(nn.Module):
     """Shared gated trunk; policy head; value heads ``VALUE_HEADS`` (extrinsic, curiosity).
 
     All inputs are *normalised* observations ``[N, obs_dim]``. Values are ``[N, 2]`` in
-    the order of ``VALUE_HEADS``. ``mirror``: ``mirror_maps(agent, obs_dim)`` for a
+    the order of ``VALUE_HEADS``. ``mirror``: ``minesar.sim.mirror.mirror_maps(agent, obs_dim)`` for a
     mirror-equivariant network (the module docstring); its normalised inputs must come from a
     mirror-symmetric normaliser (``RunningMeanStd.update(x, mirror=...)``), so that mirroring
     commutes with normalising.
@@ -138,7 +123,7 @@ class ActorCritic(nn.Module):
         """Rebuild from ``net_kwargs`` (as stored in policy files and weights messages)."""
         spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
         obs_dim = int(net_kwargs["obs_dim"])
-        mirror = mirror_maps(agent_of(net_kwargs), obs_dim) if net_kwargs.get("mirror") else None
+        mirror = mirror_maps_of(net_kwargs)
         return cls(obs_dim, spec, int(net_kwargs["hidden"]), int(net_kwargs["layers"]), mirror=mirror)
 
     def _mirrored(self, obs_norm: torch.Tensor) -> torch.Tensor:

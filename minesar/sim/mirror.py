@@ -29,10 +29,11 @@ numpy only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
-from minesar.sim.spec import ACTION_SPECS, OBS_DIM, OBS_SLICES, UGV_ACTIONS
+from minesar.sim.spec import ACTION_SPECS, OBS_DIM, OBS_SLICES, UGV_ACTIONS, ActionSpec
 
 
 @dataclass(frozen=True)
@@ -128,3 +129,20 @@ def action_mirror(agent: str) -> MirrorMap:
             sign[k] = -1.0
         return MirrorMap(tuple(range(spec.dim)), tuple(sign))
     return MirrorMap(UGV_ACTION_MIRROR, (1.0,) * spec.dim)
+
+
+def mirror_maps(agent: str, obs_dim: int) -> tuple[MirrorMap, MirrorMap]:
+    """``(observation map, action map)`` of ``agent``: what a mirror-equivariant network averages over."""
+    return observation_mirror(agent, obs_dim), action_mirror(agent)
+
+
+def mirror_maps_of(net_kwargs: Mapping[str, Any]) -> tuple[MirrorMap, MirrorMap] | None:
+    """The maps a network's ``net_kwargs`` declare (``mirror: true``), else None. The agent is the
+    one whose action spec the kwargs name: the UAV's is continuous, the UGV's discrete."""
+    if not net_kwargs.get("mirror"):
+        return None
+    spec = ActionSpec(str(net_kwargs["action_kind"]), int(net_kwargs["action_dim"]))
+    agents = [a for a, s in ACTION_SPECS.items() if s == spec]
+    if not agents:
+        raise ValueError(f"net_kwargs: no agent has the action spec {spec}")
+    return mirror_maps(agents[0], int(net_kwargs["obs_dim"]))

@@ -369,8 +369,8 @@ def check_net_kwargs(agent: str, kwargs: Any) -> dict[str, Any]:
         raise WireError("architecture", f"{what}.action_dim: {kwargs['action_dim']}, agent {agent!r} has {spec.dim}")
     out["hidden"] = _int(kwargs["hidden"], what + ".hidden", 1, MAX_HIDDEN)
     out["layers"] = _int(kwargs["layers"], what + ".layers", 1, MAX_LAYERS)
-    if "mirror" in kwargs:
-        out["mirror"] = _bool(kwargs["mirror"], what + ".mirror")
+    if "mirror" in kwargs and not _bool(kwargs["mirror"], what + ".mirror"):
+        del out["mirror"]   # the form a network without the mirror declares (ActorCritic.net_kwargs)
     if "norm_clip" in kwargs:
         clip = _float(kwargs["norm_clip"], what + ".norm_clip")
         if clip <= 0:

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from minesar.nn.fast import NumpyPolicyNet
-from minesar.nn.networks import ActorCritic, mirror_maps
+from minesar.nn.networks import ActorCritic
+from minesar.sim.mirror import mirror_maps
 from minesar.nn.normalizer import RunningMeanStd
 from minesar.nn.policy import Policy, make_policy_state
 from minesar.sim.spec import ACTION_SPECS, OBS_DIM
@@ -67,6 +68,8 @@ def test_numpy_acting_path_matches_torch_and_the_policy_rebuilds_from_its_state(
     np.testing.assert_allclose(fast.head(x), ref, atol=ATOL)
     if ACTION_SPECS[agent].is_continuous:
         np.testing.assert_allclose(fast.log_std, m._log_std().detach().numpy(), atol=1e-6)
+    np.testing.assert_allclose(NumpyPolicyNet.from_state(make_policy_state(agent, m, RunningMeanStd(OBS_DIM[agent])))
+                               .head(x), ref, atol=ATOL)
     with pytest.raises(ValueError, match="disagree"):
         NumpyPolicyNet({k: v.numpy() for k, v in m.state_dict().items()}, m.net_kwargs, None)
     # the state travels as before (no new tensors); net_kwargs say "mirror" and the wire accepts it
@@ -79,11 +82,14 @@ def test_numpy_acting_path_matches_torch_and_the_policy_rebuilds_from_its_state(
     np.testing.assert_allclose(pol.act(x, deterministic=True), Policy(agent, m, norm).act(x, deterministic=True), atol=ATOL)
 
 
-def test_the_wire_refuses_a_mirror_flag_that_is_not_a_bool():
+def test_the_wire_refuses_a_mirror_flag_that_is_not_a_bool_and_reads_false_as_absent():
     from minesar.wire.errors import WireError
     kw = {**_net("ugv").net_kwargs, "mirror": "yes"}
     with pytest.raises(WireError, match="mirror"):
         check_net_kwargs("ugv", kw)
+    plain = _net("ugv", mirror=False)
+    got = check_net_kwargs("ugv", {**plain.net_kwargs, "mirror": False})
+    assert got == plain.net_kwargs and ActorCritic.from_kwargs(got).mirror is None
 
 
 def test_a_mirror_symmetric_normaliser_commutes_with_the_mirror():
