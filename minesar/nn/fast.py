@@ -53,14 +53,10 @@ class NumpyPolicyNet:
     them) and ``net_kwargs``; rebuild (``from_state``) whenever the weights change.
     """
 
-    def __init__(self, state_dict: Mapping[str, Any], net_kwargs: Mapping[str, Any],
-                 mirror: tuple[Any, Any] | None = None) -> None:
-        """``mirror``: the ``(observation map, action map)`` of a mirror-equivariant network
-        (``minesar.nn.networks.ActorCritic.mirror``), averaged here the same way."""
+    def __init__(self, state_dict: Mapping[str, Any], net_kwargs: Mapping[str, Any]) -> None:
         sd = {k: np.asarray(v, np.float32) for k, v in state_dict.items()}
-        if bool(net_kwargs.get("mirror")) != (mirror is not None):
-            raise ValueError("NumpyPolicyNet: net_kwargs.mirror and the mirror maps disagree")
-        self.mirror = mirror
+        # a mirror-equivariant network (net_kwargs.mirror) is averaged as ActorCritic averages it
+        self.mirror = mirror = mirror_maps_of(net_kwargs)
         layers = int(net_kwargs["layers"])
         self.continuous = str(net_kwargs["action_kind"]) == "continuous"
         self.action_dim = int(net_kwargs["action_dim"])
@@ -81,7 +77,7 @@ class NumpyPolicyNet:
     @classmethod
     def from_state(cls, state: Mapping[str, Any]) -> "NumpyPolicyNet":
         """From a policy state (``minesar.nn.policy.make_policy_state``)."""
-        return cls(state["state_dict"], state["net_kwargs"], mirror_maps_of(state["net_kwargs"]))
+        return cls(state["state_dict"], state["net_kwargs"])
 
     def _head(self, x: np.ndarray) -> np.ndarray:
         h = x * _sigmoid(x @ self.gate_w + self.gate_b)
@@ -98,7 +94,7 @@ class NumpyPolicyNet:
             return self._head(x)
         obs_map, act_map = self.mirror
         n = x.shape[0]
-        out = self._head(np.concatenate([x, obs_map(x).astype(np.float32)], axis=0))
+        out = self._head(np.concatenate([x, obs_map(x)], axis=0))
         return (0.5 * (out[:n] + act_map(out[n:]))).astype(np.float32)
 
     def act(self, x: np.ndarray, rng: np.random.Generator, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:

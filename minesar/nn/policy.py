@@ -150,7 +150,7 @@ class Policy:
         self.metadata = dict(metadata or {})
         self.backend = "auto"
         self.rng = np.random.default_rng()
-        self._fast = NumpyPolicyNet(self.model.state_dict(), self.model.net_kwargs, self.model.mirror)
+        self._fast = NumpyPolicyNet(self.model.state_dict(), self.model.net_kwargs)
         single_thread_blas()
 
     def seed(self, seed: int | None) -> None:
@@ -178,7 +178,7 @@ class Policy:
         check_state_dict(self.model.state_dict(), state["state_dict"], source)
         tensors = {k: torch.as_tensor(np.asarray(v)) for k, v in state["state_dict"].items()}
         self.model.load_state_dict(tensors)
-        self._fast = NumpyPolicyNet(state["state_dict"], self.model.net_kwargs, self.model.mirror)
+        self._fast = NumpyPolicyNet(state["state_dict"], self.model.net_kwargs)
         self.normalizer.load_state_dict(state["normalizer"])
         self.policy_version = int(state.get("policy_version", 0))
         self.stage = int(state.get("stage", 1))

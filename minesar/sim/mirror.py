@@ -53,8 +53,12 @@ class MirrorMap:
         if not (np.array_equal(p[p], np.arange(n)) and np.array_equal(s * s[p], np.ones(n))):
             raise ValueError("MirrorMap: a mirror must be its own inverse")
 
+        # index and sign arrays built once: actors mirror every observation batch they act on
+        object.__setattr__(self, "_index", p)
+        object.__setattr__(self, "_sign", s.astype(np.float32))
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(x)[..., list(self.perm)] * np.asarray(self.sign, np.float32)
+        return np.asarray(x)[..., self._index] * self._sign
 
     @property
     def dim(self) -> int:
@@ -79,20 +83,16 @@ def _frame_map(agent: str) -> tuple[list[int], list[float]]:
         flip(sl["position"].start + 1)                       # y
         q = sl["quaternion"].start
         flip(q + 1), flip(q + 3)                             # (w, x, y, z) -> (w, -x, y, -z)
-        a = sl["prev_action"].start
-        for k in UAV_ACTION_SIGN_FLIPS:
-            flip(a + k)
     elif agent == "ugv":
         perm[sl["ranges"]] = _reversed(sl["ranges"])
         flip(sl["uav_rel"].start + 1)                        # the UAV's y in the UGV's body frame
         flip(sl["uav_bearing"].start)
         flip(sl["position"].start + 1)
         flip(sl["heading"].start + 1)                        # sin(yaw)
-        a = sl["prev_action"].start
-        for k, j in enumerate(UGV_ACTION_MIRROR):
-            perm[a + k] = a + j
-    else:
-        raise ValueError(f"mirror: unknown agent {agent!r}")
+    # the previous action (the UAV's vector, the UGV's one-hot) mirrors as an action does
+    act, a = action_mirror(agent), sl["prev_action"].start
+    for k in range(act.dim):
+        perm[a + k], sign[a + k] = a + act.perm[k], act.sign[k]
     return perm, sign
 
 

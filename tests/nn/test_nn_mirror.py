@@ -62,7 +62,8 @@ def test_the_mirrored_observation_gets_the_mirrored_action_and_the_same_values(a
 def test_numpy_acting_path_matches_torch_and_the_policy_rebuilds_from_its_state(agent):
     m = _net(agent)
     x = _x(agent, 9)
-    fast = NumpyPolicyNet({k: v.numpy() for k, v in m.state_dict().items()}, m.net_kwargs, m.mirror)
+    fast = NumpyPolicyNet({k: v.numpy() for k, v in m.state_dict().items()}, m.net_kwargs)
+    assert fast.mirror == m.mirror   # rebuilt from net_kwargs.mirror, the agent's own maps
     with torch.no_grad():
         ref = m.policy_output(torch.from_numpy(x)).numpy()
     np.testing.assert_allclose(fast.head(x), ref, atol=ATOL)
@@ -70,8 +71,6 @@ def test_numpy_acting_path_matches_torch_and_the_policy_rebuilds_from_its_state(
         np.testing.assert_allclose(fast.log_std, m._log_std().detach().numpy(), atol=1e-6)
     np.testing.assert_allclose(NumpyPolicyNet.from_state(make_policy_state(agent, m, RunningMeanStd(OBS_DIM[agent])))
                                .head(x), ref, atol=ATOL)
-    with pytest.raises(ValueError, match="disagree"):
-        NumpyPolicyNet({k: v.numpy() for k, v in m.state_dict().items()}, m.net_kwargs, None)
     # the state travels as before (no new tensors); net_kwargs say "mirror" and the wire accepts it
     assert set(net_layout(agent, m.net_kwargs)) == set(m.state_dict())
     assert check_net_kwargs(agent, m.net_kwargs)["mirror"] is True
