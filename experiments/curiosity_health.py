@@ -28,7 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT_JSON = ROOT / "docs" / "results" / "learning" / "curiosity.json"
 OUT_MD = ROOT / "docs" / "results" / "learning" / "curiosity.md"
 MARKS = (50_000, 250_000, 500_000, 1_000_000, 2_000_000, 2_900_000)
-SWEEP_PREFIXES = ("recipe-s", "live-icm-s")  # the sweep runs that have an ICM
+# the sweep runs that have an ICM, by the run id each trained under: recipe-s* are the third recipe's
+# (recipe.yaml until session 20), mirror-icm-s* the fourth recipe's (its candidate's name)
+SWEEP_PREFIXES = ("recipe-s", "live-icm-s", "mirror-icm-s")
 
 
 def run_name(path: Path, runs_dir: Path) -> str:
@@ -62,7 +64,9 @@ def table(data: dict[str, Any]) -> list[str]:
              "Per run, at each mark: the UAV's ICM forward error (its intrinsic reward before the strength), the ICM's "
              "inverse loss, and (runs with `advantage_std_*` metrics) the curiosity advantage's std over the "
              "extrinsic's. An inverse loss of 0.000 means the inverse model reads the action off s' "
-             "(its prev_action field): the encoder then needs nothing else and the reward dies.", "",
+             "(its prev_action field): the encoder then needs nothing else and the reward dies. Runs are named by "
+             "the run id they trained under: `recipe-s*` are the third recipe's (recipe.yaml until session 20), "
+             "`mirror-icm-s*` the recipe's.", "",
              "| run | " + " | ".join(f"{m / 1e6:.2f} M" for m in MARKS) + " |",
              "|---|" + "---|" * len(MARKS)]
     for name in sorted(data["runs"]):

@@ -276,7 +276,10 @@ def recipe_caption(recipe: list[dict]) -> str:
                                   else f"{_steps(min(steps))}–{_steps(max(steps))}")
     return ("MineSAR recipe rows: `scripts/launch_local.sh` on learner/configs/recipe.yaml, the original geometry "
             f"with obstacles, victim distance and start poses redrawn every episode, {span} env steps per seed, "
-            "no wall-clock cap (`docs/results/recipe/README.md`).")
+            "no wall-clock cap (`docs/results/recipe/README.md`)."
+            + (" The third recipe's rows: the same without the mirror-equivariant policies and with the UAV's "
+               "curiosity as the paper's (`docs/learning.md`, \"The fourth recipe\")."
+               if any(r["variant"].startswith("third-recipe") for r in recipe) else ""))
 
 
 def recipe_cells(recipe: list[dict], variant: str, worlds: list[str]) -> list[str] | None:
@@ -309,7 +312,11 @@ def load_recipe(folder: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
 
 
-RECIPE_ROWS = (("recipe", "PPO2-ICM, MineSAR recipe"), ("no-icm", "PPO2 without ICM, same recipe"))
+# the recipe's pair, and the third recipe's (recipe.yaml until session 20), whose ten seeds and
+# no-ICM seeds measured curiosity first and stay beside the recipe's
+RECIPE_ROWS = (("recipe", "PPO2-ICM, MineSAR recipe"), ("no-icm", "PPO2 without ICM, same recipe"),
+               ("third-recipe", "PPO2-ICM, the third MineSAR recipe"),
+               ("third-recipe-no-icm", "PPO2 without ICM, the third recipe"))
 
 
 def readme_block(res: Results, recipe: list[dict] | None = None) -> str:

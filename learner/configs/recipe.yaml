@@ -34,6 +34,33 @@ stage:
   # 200 k steps still span hundreds of episodes on redrawn worlds.
   count: 20
 
+# ours (the fourth recipe, adopted in session 20 from candidate mirror-icm; docs/learning.md "The
+# fourth recipe"): two changes that act on the seeds the third recipe (this file without them) lost:
+# it met the goal on 7 of 10 seeds, and its misses were a UAV that never got through stage 1
+# (seed 9) and a UAV that took one side of complex's wide tunnel whichever branch held the victim
+# (seeds 3 and 4).
+# - mirror-equivariant policies for both vehicles (minesar.sim.mirror): every training world is as
+#   likely as its mirror image, so the policy is built to act on a mirrored world with the mirrored
+#   action. It cannot prefer a side or a branch it has no reason for. No new weights, no new cost.
+# - the UAV's ICM made to work (docs/learning.md "The curiosity that was not there"). Its observation
+#   ends with its previous action, which the paper's ICM fed to the inverse model, so the inverse
+#   model read a off s' and the forward model's error (the reward) died within the first updates.
+#   Without that field, with the reward divided by its return's std (Burda et al. 2018) at strength
+#   1.0 in the value heads' units and decaying linearly to 0 over the run, it got stage 1 through on
+#   every seed it ran. Mirror alone left seed 4 hovering in stage 1; this alone left complex's fork
+#   to chance (live-icm: 2 of 5).
+# The UGV's curiosity stays the paper's: the misses were the UAV's, and the one candidate that made
+# the UGV's work too (late-history-live-icm) met the goal on 1 of 3 seeds.
+agents:
+  uav:
+    mirror_symmetric: true
+    curiosity_inputs: without_prev_action
+    curiosity_normalize: true
+    curiosity_strength: 1.0
+    curiosity_schedule: linear
+  ugv:
+    mirror_symmetric: true
+
 # ours: the run evaluates itself (learner/periodic_eval.py): every 100 k env steps from stage 2 on,
 # 100 deterministic episodes on the fixed original layout in a niced process; eval/* in metrics.jsonl
 evaluation:

@@ -39,7 +39,7 @@ def test_overrides_set_dotted_keys_without_touching_the_recipe():
     assert out["stage"] == {"count": 50, "window": 10000} and base["stage"]["count"] == 20
     assert apply_overrides(base, by_name("wide-ranges").overrides)["env"]["ranges"]["pillars"] == [3, 8]
     assert len(by_name("recipe").seeds) == 10 and len(by_name("no-icm").seeds) >= 3
-    assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name not in ("recipe", "no-icm"))
+    assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name != "recipe" and not v.name.endswith("no-icm"))
 
 
 def result(seed, original, complex_, good_wall=400.0, load=1.5, variant="recipe"):
@@ -107,8 +107,10 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
 
 
 def test_ablation_table_compares_a_variant_with_its_baseline_on_the_same_seeds(tmp_path):
-    # live-icm is measured against the recipe; start-yaw ran over the second recipe (protocol-rocks)
+    # live-icm (the recipe without the mirror) is measured against the recipe; yaw-rocks ran over the
+    # third recipe, start-yaw over the second (protocol-rocks)
     runs = [result(0, 1.0, 0.9), result(1, 1.0, 0.5), result(2, 1.0, 0.95),
+            result(0, 1.0, 0.6, variant="third-recipe"), result(0, 1.0, 0.99, variant="yaw-rocks"),
             result(0, 1.0, 0.5, variant="live-icm"), result(1, 1.0, 0.99, variant="live-icm"),
             result(0, 1.0, 0.4, variant="protocol-rocks"), result(0, 1.0, 0.99, variant="start-yaw")]
     for r in runs:
@@ -117,6 +119,7 @@ def test_ablation_table_compares_a_variant_with_its_baseline_on_the_same_seeds(t
     # seeds 0 and 1; the recipe's seed 2 is not counted
     assert recipe_table.baseline_on_same_seeds(got, "live-icm") == "1 of 2 (recipe; complex mean 70.0%)"
     assert recipe_table.baseline_on_same_seeds(got, "start-yaw") == "0 of 1 (protocol-rocks; complex mean 40.0%)"
+    assert recipe_table.baseline_on_same_seeds(got, "yaw-rocks") == "0 of 1 (third-recipe; complex mean 60.0%)"
     assert recipe_table.baseline_on_same_seeds(got, "paper-gate") == "—"
     row = next(line for line in recipe_table.render(got).splitlines() if line.startswith(f"| {by_name('live-icm').label} |"))
     assert row.startswith(f"| {by_name('live-icm').label} | 2 | 1 of 2 | 1 of 2 (recipe; complex mean 70.0%) |")
