@@ -51,9 +51,10 @@ FRAME_OFFSET: dict[str, Any] = {
 
 
 VARIANTS: tuple[Variant, ...] = (
-    # the fourth recipe (session 20). Its ten runs ran as the candidate mirror-icm, whose config is the
-    # recipe's key for key (seed order fixed before any seed ran: the mirror's stage-1 miss 4, the third
-    # recipe's misses 9, 3, then 0, 1, 2, 5, 6, 7, 8)
+    # the fourth recipe (session 20). Its runs ran as the candidate mirror-icm (run ids mirror-icm-sN,
+    # none shared with the third recipe's recipe-sN), whose config is the recipe's key for key (seed
+    # order fixed before any seed ran: the mirror's stage-1 miss 4, the third recipe's misses 9, 3,
+    # then 0, 1, 2, 5, 6, 7, 8)
     Variant("recipe", "PPO2-ICM, MineSAR recipe", {}, (4, 9, 3, 0, 1, 2, 5, 6, 7, 8)),
     Variant("no-icm", "PPO2 without ICM, same recipe",
             {"agents.uav.curiosity_enabled": False, "agents.ugv.curiosity_enabled": False}, (0, 1, 2)),

@@ -8,7 +8,8 @@
 #                           [--single-stage] [--auth DICT_FILE --actor-auth CRED_FILE] [--tls TLS.yaml]
 #
 # With no options it trains the MineSAR recipe (configs/recipe.yaml: the original geometry with
-# obstacles, victim distance and start poses redrawn every episode; 3 M env steps), seed 0.
+# obstacles, victim distance and start poses redrawn every episode; mirror-equivariant policies and
+# the UAV's working curiosity; 3 M env steps), seed 0.
 # The env options override the config's env: section; the actors take the env from the learner.
 # Sets up .venv if needed, starts `python -m learner` (listening on ENDPOINT, default
 # tcp/127.0.0.1:7447) and `python -m actors` (which restarts an actor that dies), shows the
