@@ -235,11 +235,12 @@ def meets_goal(result: dict[str, Any]) -> bool:
 
 
 def recipe_of(variant: str) -> str:
-    """The recipe a variant's runs trained on, in the models table's words: the third one for every
-    variant that takes the fourth recipe's changes back (its overrides hold all of ``THIRD_RECIPE``)."""
-    overrides = by_name(variant).overrides
-    third = all(overrides.get(k) == v for k, v in THIRD_RECIPE.items())
-    return "the third MineSAR recipe" if third else "the MineSAR recipe"
+    """The recipe a variant's runs changed, in the models table's words: the third one for the third
+    recipe and every variant measured against it (``baseline``, followed to the end)."""
+    v = by_name(variant)
+    while v.name not in ("recipe", "third-recipe"):
+        v = by_name(v.baseline)
+    return "the third MineSAR recipe" if v.name == "third-recipe" else "the MineSAR recipe"
 
 
 def run_id(variant: str, seed: int) -> str:

@@ -106,6 +106,25 @@ def test_a_run_ships_as_a_model_folder_that_eval_and_the_models_table_take(tmp_p
         ship_model.ship(res, "recipe-s0", runs, models)
 
 
+def test_a_model_names_the_recipe_it_trained_on():
+    """The models table must not call a third-recipe run "the MineSAR recipe": the words follow the
+    variant's baselines to the recipe it changed, not its name."""
+    from experiments import ship_model
+    from experiments.recipe_plan import THIRD_RECIPE, recipe_of
+    assert recipe_of("recipe") == recipe_of("live-icm") == recipe_of("no-icm") == "the MineSAR recipe"
+    assert recipe_of("third-recipe") == recipe_of("vehicle-dr") == recipe_of("frame-offset-icm") == "the third MineSAR recipe"
+    assert recipe_of("start-yaw") == "the third MineSAR recipe"   # over protocol-rocks, over the third recipe
+    # every variant whose overrides take the mirror back ran on the third recipe, save the mirror's own ablation
+    no_mirror = [v.name for v in VARIANTS if v.overrides.get("agents.uav.mirror_symmetric") is False]
+    assert all(recipe_of(n) == "the third MineSAR recipe" for n in no_mirror if n != "live-icm")
+    # the recipe differs from the third in exactly THIRD_RECIPE's keys
+    recipe, third = (recipe_seeds.variant_config(by_name(n), 3_000_000) for n in ("recipe", "third-recipe"))
+    assert recipe["agents"]["uav"]["mirror_symmetric"] and not third["agents"]["uav"]["mirror_symmetric"]
+    assert apply_overrides(recipe, THIRD_RECIPE) == third
+    words = ship_model.randomization_short({"ranges": {"rocks": [4, 8]}}, recipe_of("vehicle-dr"))
+    assert words.startswith("the third MineSAR recipe (") and "rocks 4-8" in words
+
+
 def test_ablation_table_compares_a_variant_with_its_baseline_on_the_same_seeds(tmp_path):
     # live-icm (the recipe without the mirror) is measured against the recipe; yaw-rocks ran over the
     # third recipe, start-yaw over the second (protocol-rocks)
