@@ -56,7 +56,9 @@ VARIANTS: tuple[Variant, ...] = (
     # order fixed before any seed ran: the mirror's stage-1 miss 4, the third recipe's misses 9, 3,
     # then 0, 1, 2, 5, 6, 7, 8)
     Variant("recipe", "PPO2-ICM, MineSAR recipe", {}, (4, 9, 3, 0, 1, 2, 5, 6, 7, 8)),
-    Variant("no-icm", "PPO2 without ICM, same recipe",
+    # PPO2 without ICM on the fourth recipe. Named apart from the third recipe's no-icm runs, whose run
+    # ids (no-icm-sN) their results keep
+    Variant("recipe-no-icm", "PPO2 without ICM, same recipe",
             {"agents.uav.curiosity_enabled": False, "agents.ugv.curiosity_enabled": False}, (0, 1, 2)),
     # ablations of the fourth recipe: one of its two changes taken back. Both ran as candidates on the
     # third recipe before the other change joined them, and keep the candidates' names.

@@ -314,7 +314,7 @@ def load_recipe(folder: Path) -> list[dict]:
 
 # the recipe's pair, and the third recipe's (recipe.yaml until session 20), whose ten seeds and
 # no-ICM seeds measured curiosity first and stay beside the recipe's
-RECIPE_ROWS = (("recipe", "PPO2-ICM, MineSAR recipe"), ("no-icm", "PPO2 without ICM, same recipe"),
+RECIPE_ROWS = (("recipe", "PPO2-ICM, MineSAR recipe"), ("recipe-no-icm", "PPO2 without ICM, same recipe"),
                ("third-recipe", "PPO2-ICM, the third MineSAR recipe"),
                ("third-recipe-no-icm", "PPO2 without ICM, the third recipe"))
 

@@ -38,7 +38,7 @@ def test_overrides_set_dotted_keys_without_touching_the_recipe():
     out = apply_overrides(base, by_name("paper-gate").overrides)
     assert out["stage"] == {"count": 50, "window": 10000} and base["stage"]["count"] == 20
     assert apply_overrides(base, by_name("wide-ranges").overrides)["env"]["ranges"]["pillars"] == [3, 8]
-    assert len(by_name("recipe").seeds) == 10 and len(by_name("no-icm").seeds) >= 3
+    assert len(by_name("recipe").seeds) == 10 and len(by_name("recipe-no-icm").seeds) >= 3
     assert all(len(v.seeds) >= 5 for v in VARIANTS if v.name != "recipe" and not v.name.endswith("no-icm"))
 
 
@@ -111,7 +111,7 @@ def test_a_model_names_the_recipe_it_trained_on():
     variant's baselines to the recipe it changed, not its name."""
     from experiments import ship_model
     from experiments.recipe_plan import THIRD_RECIPE, recipe_of
-    assert recipe_of("recipe") == recipe_of("live-icm") == recipe_of("no-icm") == "the MineSAR recipe"
+    assert recipe_of("recipe") == recipe_of("live-icm") == recipe_of("recipe-no-icm") == "the MineSAR recipe"
     assert recipe_of("third-recipe") == recipe_of("vehicle-dr") == recipe_of("frame-offset-icm") == "the third MineSAR recipe"
     assert recipe_of("start-yaw") == "the third MineSAR recipe"   # over protocol-rocks, over the third recipe
     # every variant whose overrides take the mirror back ran on the third recipe, save the mirror's own ablation
