@@ -42,10 +42,10 @@ THIRD_RECIPE: dict[str, Any] = {
 # history-deep-icm with the history switched on at promotion (candidate late-history-deep-icm)
 LATE_HISTORY_DEEP_ICM: dict[str, Any] = {
     "env.ranges.victim_distance_jitter": 5.5, "env.uav_history_steps": [0, 10, 20, 40],
-    "env.uav_history_from_stage": 2, **THIRD_RECIPE, **LIVE_UAV_ICM}
+    "env.uav_history_from_stage": 2, **LIVE_UAV_ICM}
 # the position estimates' origin redrawn, every other vehicle range nominal (candidate frame-offset)
 FRAME_OFFSET: dict[str, Any] = {
-    **THIRD_RECIPE, "env.randomize_vehicle": True,
+    "env.randomize_vehicle": True,
     "env.vehicle_ranges": {"lidar_noise_m": 0.0, "lidar_dropout": 0.0, "mass_jitter": 0.0,
                            "rate_tau_s": [0.05, 0.05], "latency_steps": 0, "position_offset_m": [2.0, 2.0]}}
 
@@ -122,11 +122,11 @@ VARIANTS: tuple[Variant, ...] = (
     # the origin redrawn, where the walls are is told by the lidar alone. The geometry is original's,
     # and a real vehicle's LOCAL_POSITION_NED origin is wherever its estimator started
     Variant("frame-offset", "third recipe + the position estimates' origin redrawn (+-2 m)",
-            FRAME_OFFSET, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8), baseline="third-recipe"),
+            {**THIRD_RECIPE, **FRAME_OFFSET}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8), baseline="third-recipe"),
     # frame-offset with the UAV's curiosity of live-icm, which got stage 1 through on all five of its
     # seeds (the recipe's seed 9 included) and lost complex at the wide fork
     Variant("frame-offset-icm", "third recipe + the origin redrawn (+-2 m) + the UAV's curiosity made to work",
-            {**FRAME_OFFSET, **LIVE_UAV_ICM}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8), baseline="third-recipe"),
+            {**THIRD_RECIPE, **FRAME_OFFSET, **LIVE_UAV_ICM}, (9, 4, 3, 0, 1, 2, 5, 6, 7, 8), baseline="third-recipe"),
     # the victim anywhere from its branch's mouth to 12 m down it (the protocol's +-1.5 m around 6.5 m
     # widened to +-5.5 m; jitter_layout keeps it inside the branch, so 3.6-12 m). On original the UAV
     # sees both victim places from the fork (the layout's own note), so it never has to choose a branch,
@@ -199,7 +199,7 @@ VARIANTS: tuple[Variant, ...] = (
     # six seeds (session 18): 4 met, 6 the UGV short, 1 the UAV short (docs/learning.md)
     Variant("late-history-deep-icm",
             "third recipe + deep victims + the UAV's curiosity made to work + its frames of 1, 2 and 4 s ago from stage 2",
-            LATE_HISTORY_DEEP_ICM, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8), baseline="third-recipe"),
+            {**THIRD_RECIPE, **LATE_HISTORY_DEEP_ICM}, (4, 9, 6, 5, 3, 1, 0, 2, 7, 8), baseline="third-recipe"),
     # late-history-deep-icm with the UGV's curiosity made to work as well (session 17). Where
     # late-history-deep-icm missed, the UAV reached the victim in every complex episode and the UGV
     # collided (seed 6: 16.8 %); the UGV is the half whose curiosity is still dead. Seed order fixed
@@ -207,7 +207,8 @@ VARIANTS: tuple[Variant, ...] = (
     # Stopped after three seeds (session 18): 5 met, 6 and 4 the UAV short (docs/learning.md)
     Variant("late-history-live-icm",
             "late-history-deep-icm + the UGV's curiosity made to work (ICM without prev_action, normalised, decaying)",
-            {**LATE_HISTORY_DEEP_ICM, **LIVE_UGV_ICM}, (6, 5, 4, 9, 3, 1, 0, 2, 7, 8), baseline="third-recipe"),
+            {**THIRD_RECIPE, **LATE_HISTORY_DEEP_ICM, **LIVE_UGV_ICM}, (6, 5, 4, 9, 3, 1, 0, 2, 7, 8),
+            baseline="third-recipe"),
     # for the firmware (issue 17): every episode a new vehicle (lidar noise and dropouts, mass, rate
     # lag, 0-2 steps of latency; minesar.sim.vehicle_noise: dr-full-v2's vehicle draws, without its
     # random mines) plus a dead time within the step up to ArduCopter's measured 64 ms (+ some) and

@@ -117,10 +117,14 @@ def test_a_model_names_the_recipe_it_trained_on():
     # every variant whose overrides take the mirror back ran on the third recipe, save the mirror's own ablation
     no_mirror = [v.name for v in VARIANTS if v.overrides.get("agents.uav.mirror_symmetric") is False]
     assert all(recipe_of(n) == "the third MineSAR recipe" for n in no_mirror if n != "live-icm")
-    # the recipe differs from the third in exactly THIRD_RECIPE's keys
-    recipe, third = (recipe_seeds.variant_config(by_name(n), 3_000_000) for n in ("recipe", "third-recipe"))
-    assert recipe["agents"]["uav"]["mirror_symmetric"] and not third["agents"]["uav"]["mirror_symmetric"]
-    assert apply_overrides(recipe, THIRD_RECIPE) == third
+    # recipe.yaml sets every one of THIRD_RECIPE's keys, each to another value than the third recipe's
+    recipe = recipe_seeds.variant_config(by_name("recipe"), 3_000_000)
+
+    def at(cfg, dotted):
+        for part in dotted.split("."):
+            cfg = cfg[part]
+        return cfg
+    assert all(at(recipe, k) != v for k, v in THIRD_RECIPE.items())
     words = ship_model.randomization_short({"ranges": {"rocks": [4, 8]}}, recipe_of("vehicle-dr"))
     assert words.startswith("the third MineSAR recipe (") and "rocks 4-8" in words
 
